@@ -21,6 +21,7 @@ tilt up positive."""
 BENCH_RENDER_EXAMPLES = """examples:
   egoseek bench render              # a table
   egoseek bench render --json       # {"fps_single": .., "fps_batched": .., "trimesh_fps_single": .., "ratio": ..}
+  egoseek bench render --json --no-robust   # the same with Embree's non-robust traversal (leaks)
 
 Runs on one core (the process is pinned with sched_setaffinity; Embree's ray queries run on the
 calling thread, its thread pool only builds the BVH, outside the timed loops)."""
@@ -73,6 +74,12 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     b_render.add_argument("--frames", type=int, default=100, help="frames per round")
     b_render.add_argument("--repeats", type=int, default=7, help="rounds; the best counts")
     b_render.add_argument("--batch", type=int, default=16, help="cameras per batched call")
+    b_render.add_argument(
+        "--no-robust",
+        action="store_true",
+        help="our camera with Embree's non-robust traversal (faster; rays can leak through edges: "
+        "reports the pixels that differ from the robust camera)",
+    )
     b_render.add_argument("--json", action="store_true", help="print JSON")
     b_render.set_defaults(func=_guarded(cmd_bench_render))
 
@@ -253,7 +260,7 @@ def cmd_bench_render(args: argparse.Namespace) -> int:
     target = _bench_target()
     target_pose = np.eye(4)
     target_pose[:3, 3] = _bench_target_position(scene)
-    cam = DepthCamera(scene.mesh, target)
+    cam = DepthCamera(scene.mesh, target, robust=not args.no_robust)
     t0 = time.perf_counter()
     cam.set_target(target, target_pose)
     set_target_ms = (time.perf_counter() - t0) * 1e3
@@ -274,18 +281,25 @@ def cmd_bench_render(args: argparse.Namespace) -> int:
         "batched": lambda ps: [cam.render_batch(ps[i : i + batch]) for i in range(0, len(ps), batch)],
         "trimesh": lambda ps: [_trimesh_frame(intersector, cam, p, n_faces) for p in ps],
         "floor": _embreex_floor(cam),
+        "cast_only": _cast_only(cam),
     }  # fmt: skip
     rounds = _rounds(runs, poses, args.repeats)
     best = {name: max(rates) for name, rates in rounds.items()}
     fps_single, fps_batched, trimesh_fps = best["single"], best["batched"], best["trimesh"]
-    # the speed-up within each round (both measured back to back), median over the rounds
-    ratio = float(np.median(np.array(rounds["single"]) / np.array(rounds["trimesh"])))
+
+    def ratio(name: str) -> float:
+        """Speed-up over trimesh within each round (back to back), median over the rounds."""
+        return round(float(np.median(np.array(rounds[name]) / np.array(rounds["trimesh"]))), 2)
+
     result = {
         "fps_single": round(fps_single, 1),
         "fps_batched": round(fps_batched, 1),
         "trimesh_fps_single": round(trimesh_fps, 1),
-        "ratio": round(ratio, 2),
+        "ratio": ratio("single"),
+        "robust": cam.robust,
         "embreex_floor_fps": round(best["floor"], 1),
+        "cast_only_fps": round(best["cast_only"], 1),
+        "cast_only_ratio": ratio("cast_only"),
         "set_target_ms": round(set_target_ms, 2),
         "image": f"{cam.width}x{cam.height}",
         "batch": batch,
@@ -295,6 +309,11 @@ def cmd_bench_render(args: argparse.Namespace) -> int:
         "repeats": args.repeats,
         "cpu": pinned,
     }
+    if not cam.robust:  # what the speed costs: pixels the robust camera renders differently
+        robust = DepthCamera(scene.mesh, target)
+        robust.set_target(target, target_pose)
+        result["pixels_differing_from_robust"] = int(sum(_differing(cam, robust, p) for p in poses))
+        result["pixels_compared"] = len(poses) * cam.pixels
     _print_result(result, args.json, "render (frames/s, one core)")
     return 0
 
@@ -332,6 +351,28 @@ def _embreex_floor(cam):
             empty._scene.run(origins, dirs, dists=limit.copy(), query="DISTANCE")
 
     return run
+
+
+def _cast_only(cam):
+    """The one embreex call a frame makes into the scene, on the same rays, and nothing else:
+    the ceiling of any renderer that casts every pixel once with embreex (robust as ``cam``)."""
+    limit = cam._ray_limit
+
+    def run(poses) -> None:
+        for pose in poses:
+            origins, dirs = cam.world_rays(pose[None])
+            cam._scene.run(origins, dirs, dists=limit.copy(), query="DISTANCE")
+
+    return run
+
+
+def _differing(cam, reference, pose) -> int:
+    """Pixels whose depth (by more than 1 mm) or mask differ between two cameras."""
+    import numpy as np
+
+    (depth, mask), (ref_depth, ref_mask) = cam.render(pose), reference.render(pose)
+    far = np.abs(depth - ref_depth) * cam.max_depth > 1e-3
+    return int(np.count_nonzero(far | (mask != ref_mask)))
 
 
 def _bench_target():
