@@ -67,6 +67,53 @@ class NoisyPolicy:
         return self.random.act(obs)
 
 
+_RAYS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _pixel_rays(size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame ray directions ``[S, S, 3]`` and their cosines ``[S, S]`` (cached)."""
+    from egoseek.sim.render import camera_rays
+
+    if size not in _RAYS:
+        dirs, cos = camera_rays(size, size, 90.0)
+        _RAYS[size] = (dirs.reshape(size, size, 3), cos.reshape(size, size))
+    return _RAYS[size]
+
+
+def depth_points(depth: np.ndarray, state: np.ndarray, stride: int = 3):
+    """Back-project every ``stride``-th pixel of one depth frame ``[S, S]`` (normalised, 5 m) from
+    the camera of ``state`` (``[x, y, yaw, height, tilt, pan]``): the camera position, the world
+    points ``[N, 3]``, and which pixels hit something within range."""
+    from egoseek.sim.render import camera_pose_from_state
+
+    dirs, cos = _pixel_rays(depth.shape[-1])
+    d = depth[::stride, ::stride].reshape(-1).astype(np.float64) * 5.0
+    ray = (
+        dirs[::stride, ::stride].reshape(-1, 3) * (d / cos[::stride, ::stride].reshape(-1))[:, None]
+    )
+    pose = camera_pose_from_state(state)
+    hit = depth[::stride, ::stride].reshape(-1) < 0.999
+    return pose[:3, 3], ray @ pose[:3, :3].T + pose[:3, 3], hit
+
+
+def locate_target(depth: np.ndarray, mask: np.ndarray, state: np.ndarray) -> np.ndarray | None:
+    """World position of the mask centroid (mask features ``[xc, yc, ...]``) from the depth
+    under it in the newest frame ``[S, S]``; None when that depth is out of range."""
+    from egoseek.sim.render import camera_pose_from_state
+
+    size = depth.shape[-1]
+    col = int(np.clip((float(mask[0]) + 1) / 2 * size, 0, size - 1))
+    row = int(np.clip((1 - float(mask[1])) / 2 * size, 0, size - 1))
+    patch = depth[max(0, row - 1) : row + 2, max(0, col - 1) : col + 2]
+    d = float(patch.min()) * 5.0
+    if d >= 4.99:
+        return None
+    dirs, cos = _pixel_rays(size)
+    ray = dirs[row, col] * d / cos[row, col]
+    pose = camera_pose_from_state(state)
+    return pose[:3, :3] @ ray + pose[:3, 3]
+
+
 # -- the frontier searcher -------------------------------------------------------------------
 
 
@@ -173,7 +220,6 @@ class FrontierPolicy:
     def __init__(self, config: FrontierConfig | None = None):
         self.cfg = config or FrontierConfig()
         self.map: OccupancyMap | None = None
-        self._rays: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def reset(self, info: dict | None = None) -> None:
         self.map = None
@@ -189,37 +235,10 @@ class FrontierPolicy:
     # -- perception --------------------------------------------------------------------------
 
     def _camera_points(self, depth: np.ndarray, state: np.ndarray):
-        """World points of the (strided) pixels of the newest depth frame, and which hit."""
-        from egoseek.sim.render import camera_pose_from_state, camera_rays
-
-        size = depth.shape[-1]
-        if size not in self._rays:
-            dirs, cos = camera_rays(size, size, 90.0)
-            self._rays[size] = (dirs.reshape(size, size, 3), cos.reshape(size, size))
-        dirs, cos = self._rays[size]
-        s = self.cfg.pixel_stride
-        d = depth[::s, ::s].reshape(-1).astype(np.float64) * 5.0
-        ray = dirs[::s, ::s].reshape(-1, 3) * (d / cos[::s, ::s].reshape(-1))[:, None]
-        pose = camera_pose_from_state(state)
-        return pose[:3, 3], ray @ pose[:3, :3].T + pose[:3, 3], depth[::s, ::s].reshape(-1) < 0.999
+        return depth_points(depth, state, self.cfg.pixel_stride)
 
     def _locate_target(self, obs: dict, state: np.ndarray) -> np.ndarray | None:
-        """World position of the mask centroid, from the depth under it."""
-        from egoseek.sim.render import camera_pose_from_state, camera_rays
-
-        xc, yc = float(obs["mask"][0]), float(obs["mask"][1])
-        depth = obs["depth"][0]
-        size = depth.shape[-1]
-        col = int(np.clip((xc + 1) / 2 * size, 0, size - 1))
-        row = int(np.clip((1 - yc) / 2 * size, 0, size - 1))
-        patch = depth[max(0, row - 1) : row + 2, max(0, col - 1) : col + 2]
-        d = float(patch.min()) * 5.0
-        if d >= 4.99:
-            return None
-        dirs, cos = camera_rays(size, size, 90.0)
-        ray = dirs.reshape(size, size, 3)[row, col] * d / cos.reshape(size, size)[row, col]
-        pose = camera_pose_from_state(state)
-        return pose[:3, :3] @ ray + pose[:3, 3]
+        return locate_target(np.asarray(obs["depth"][0]), np.asarray(obs["mask"]), state)
 
     # -- planning ----------------------------------------------------------------------------
 

@@ -12,10 +12,15 @@ A trained policy file (``policy.pt``, written by ``egoseek train`` next to its c
 ``seed`` and ``wall_s``. Depth of any square size is accepted: it is resized to the recipe's
 ``image_size`` (which keeps the 90 degree field of view), pooled, quantised to uint8 as in the
 replay buffer, and centre-cropped.
+
+A recipe with ``memory_size`` keeps an egocentric map (memory.py) across the calls of one episode:
+it needs ``info["state"]`` (odometry) at every ``act`` and forgets at ``reset``. ``fork()`` gives
+a copy with the same weights and its own copy of the memory (the replanner imagines with it).
 """
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import numpy as np
@@ -74,11 +79,32 @@ class LearnedPolicy:
         self.source = source
         self.head_enabled = bool(payload.get("head_enabled", True))
         self.device = torch.device(device)
-        self.actor = Actor(self.config, Encoder(self.config).convs).to(self.device).eval()
+        encoder = Encoder(self.config)
+        convs = (encoder.convs, encoder.memory_convs)
+        self.actor = Actor(self.config, convs).to(self.device).eval()
         self.actor.load_state_dict(payload["actor"])
         self.generator = torch.Generator(device=self.device).manual_seed(
             int(payload.get("seed", 0))
         )
+        self.memory = None
+        if self.config.memory_size:
+            from .memory import EgoMemory
+
+            self.memory = EgoMemory(self.config.memory_size, self.config.memory_cell)
+        self.last_action = np.zeros(5, np.float32)  # what was executed last (the trainer sets it)
+
+    @property
+    def needs_state(self) -> bool:
+        """True when ``act`` needs ``info["state"]`` (a recipe with memory)."""
+        return self.memory is not None
+
+    def fork(self) -> LearnedPolicy:
+        """A copy sharing the weights, with its own copy of the memory and last action."""
+        twin = copy.copy(self)
+        twin.memory = copy.deepcopy(self.memory)
+        twin.last_action = self.last_action.copy()
+        twin.generator = torch_generator_copy(self.generator)
+        return twin
 
     @property
     def image_size(self) -> int:
@@ -108,27 +134,50 @@ class LearnedPolicy:
         return cls(payload, device=device, source=str(path))
 
     def reset(self, info: dict | None = None) -> None:
-        pass
+        if self.memory is not None:
+            self.memory.reset()
+        self.last_action = np.zeros(5, np.float32)
 
-    def act(self, obs: dict, deterministic: bool = True, info: dict | None = None) -> np.ndarray:
-        import torch
-
+    def prepare(self, obs: dict, info: dict | None = None) -> dict[str, np.ndarray]:
+        """The network's observation: the cropped uint8 depth stack, mask features, head (and
+        the updated memory map and the last action, for recipes with them)."""
         from .replay import center_crop
 
         cfg = self.config
         depth = preprocess_depth(obs["depth"], cfg.image_size, cfg.pool)
         if depth.shape[0] != cfg.history:
             raise PolicyError(f"depth history must have {cfg.history} frames, got {depth.shape[0]}")
-        depth = center_crop(depth, cfg.crop_size)
+        prepared = {
+            "depth": center_crop(depth, cfg.crop_size),
+            "mask": np.asarray(obs["mask"], np.float32),
+            "head": np.asarray(obs["head"], np.float32),
+        }
+        if self.memory is not None:
+            if info is None or "state" not in info:
+                raise PolicyError(
+                    f"policy {self.source or '(in memory)'} keeps a map and needs odometry: pass "
+                    "info={'state': [x, y, yaw, height, tilt, pan]} to act()"
+                )
+            prepared["memory"] = self.memory.observe(obs["depth"][0], obs["mask"], info["state"],
+                                                     self.last_action)  # fmt: skip
+            prepared["memory_vector"] = self.memory.vector.copy()
+        if cfg.previous_action:
+            prepared["prev_action"] = self.last_action
+        return prepared
+
+    def act(self, obs: dict, deterministic: bool = True, info: dict | None = None) -> np.ndarray:
+        import torch
+
+        from .sac_curl import obs_tensors
+
+        o = obs_tensors(self.prepare(obs, info), self.device)
         with torch.no_grad():
-            d = torch.as_tensor(np.ascontiguousarray(depth[None]), device=self.device)
-            m = torch.as_tensor(np.asarray(obs["mask"], np.float32)[None], device=self.device)
-            h = torch.as_tensor(np.asarray(obs["head"], np.float32)[None], device=self.device)
             if deterministic:
-                action = self.actor.mean_action(d, m, h)
+                action = self.actor.mean_action(o)
             else:
-                action = self.actor(d, m, h, self.generator)[1]
-        return action[0].cpu().numpy().astype(np.float32)
+                action = self.actor(o, self.generator)[1]
+        self.last_action = action[0].cpu().numpy().astype(np.float32)
+        return self.last_action.copy()
 
 
 def policy_payload(
@@ -181,3 +230,12 @@ def load_policy(name: str | Path, device: str = "cpu", seed: int | None = None):
     if path.is_dir():
         path = path / "policy.pt"
     return LearnedPolicy.load(path, device=device)
+
+
+def torch_generator_copy(generator):
+    """A torch Generator in the same state as ``generator``."""
+    import torch
+
+    twin = torch.Generator(device=generator.device)
+    twin.set_state(generator.get_state())
+    return twin

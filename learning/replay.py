@@ -39,24 +39,31 @@ class Batch:
     next_mask: np.ndarray
     next_head: np.ndarray
     demo: np.ndarray  # True for demonstration transitions
+    memory: np.ndarray  # packed egocentric maps [B, M, M] (M = 0 without memory)
+    next_memory: np.ndarray
+    memory_vector: np.ndarray  # memory.VECTOR per observation [B, 5] (width 0 without memory)
+    next_memory_vector: np.ndarray
+    prev_action: np.ndarray  # the action before this observation (zeros at an episode's start)
 
 
 class FrameReplay:
     """Circular buffer of observation slots; ``add_reset`` then ``add_step`` per env step.
 
-    ``capacity`` slots of ``frame_size x frame_size`` uint8 frames. Demonstrations live in a
-    buffer of their own (``is_demo=True``, see ``train.py``) so that they are never overwritten.
+    ``capacity`` slots of ``frame_size x frame_size`` uint8 frames (and, with ``memory_size``, of
+    packed ``memory_size x memory_size`` maps, see memory.py). Demonstrations live in a buffer of
+    their own (``is_demo=True``, see ``train.py``) so that they are never overwritten.
     """
 
-    def __init__(
-        self, capacity: int, frame_size: int, history: int, mask_dim: int = 29, is_demo=False
-    ):
+    def __init__(self, capacity: int, frame_size: int, history: int, mask_dim: int = 29,
+                 is_demo: bool = False, memory_size: int = 0):  # fmt: skip
         self.capacity = int(capacity)
         self.history = int(history)
         self.is_demo = bool(is_demo)
         self.frame = np.zeros((capacity, frame_size, frame_size), np.uint8)
         self.mask = np.zeros((capacity, mask_dim), np.float32)
         self.head = np.zeros((capacity, 2), np.float32)
+        self.memory = np.zeros((capacity, memory_size, memory_size), np.uint8)
+        self.memory_vector = np.zeros((capacity, 5 if memory_size else 0), np.float32)
         self.action = np.zeros((capacity, 5), np.float32)
         self.expert = np.zeros((capacity, 5), np.float32)
         self.reward = np.zeros(capacity, np.float32)
@@ -71,8 +78,10 @@ class FrameReplay:
 
     # -- writing -----------------------------------------------------------------------------
 
-    def _write_obs(self, frame: np.ndarray, mask: np.ndarray, head: np.ndarray) -> None:
+    def _write_obs(self, frame, mask, head, memory) -> None:
         i = self.written % self.capacity
+        if memory is not None:  # (packed map, vector)
+            self.memory[i], self.memory_vector[i] = memory
         self.frame[i] = frame
         self.mask[i] = mask
         self.head[i] = head
@@ -80,10 +89,12 @@ class FrameReplay:
         self.has_next[i] = False
         self.written += 1
 
-    def add_reset(self, frame: np.ndarray, mask: np.ndarray, head: np.ndarray) -> None:
-        """The first observation of an episode; ``frame`` is the newest uint8 frame ``[S, S]``."""
+    def add_reset(self, frame: np.ndarray, mask: np.ndarray, head: np.ndarray,
+                  memory: np.ndarray | None = None) -> None:  # fmt: skip
+        """The first observation of an episode; ``frame`` is the newest uint8 frame ``[S, S]``,
+        ``memory`` the packed map (recipes with memory)."""
         self._step = 0
-        self._write_obs(frame, mask, head)
+        self._write_obs(frame, mask, head, memory)
 
     def add_step(
         self,
@@ -94,6 +105,7 @@ class FrameReplay:
         mask: np.ndarray,
         head: np.ndarray,
         expert: np.ndarray | None = None,
+        memory: np.ndarray | None = None,
     ) -> None:
         """The action taken in the last observation, its reward, and the observation it led to;
         ``expert`` is what a teacher would have done there (DAgger labels; default: ``action``)."""
@@ -106,7 +118,7 @@ class FrameReplay:
         self.done[i] = float(terminated)
         self.has_next[i] = True
         self._step += 1
-        self._write_obs(frame, mask, head)
+        self._write_obs(frame, mask, head, memory)
 
     # -- reading -----------------------------------------------------------------------------
 
@@ -159,6 +171,13 @@ class FrameReplay:
             next_mask=self.mask[s1],
             next_head=self.head[s1],
             demo=np.full(len(a), self.is_demo),
+            memory=self.memory[s],
+            next_memory=self.memory[s1],
+            memory_vector=self.memory_vector[s],
+            next_memory_vector=self.memory_vector[s1],
+            prev_action=np.where(
+                self.ep_step[s][:, None] > 0, self.action[(a - 1) % self.capacity], 0
+            ).astype(np.float32),
         )
 
     # -- checkpoints -------------------------------------------------------------------------
@@ -175,7 +194,8 @@ class FrameReplay:
         self.written = int(state["written"])
         self._step = int(state["step"])
 
-    _ARRAYS = ("frame", "mask", "head", "action", "expert", "reward", "done", "has_next", "ep_step")
+    _ARRAYS = ("frame", "mask", "head", "memory", "memory_vector", "action", "expert", "reward",
+               "done", "has_next", "ep_step")  # fmt: skip
 
 
 def concat_batches(a: Batch, b: Batch) -> Batch:

@@ -96,6 +96,13 @@ class Config:
     """Scale of the contrastive loss; 0 turns CURL off."""
     log_std_bounds: tuple[float, float] = (-10.0, 2.0)
     """Range of the actor's log standard deviation (CURL's default)."""
+    memory_size: int = 0
+    """Side in cells of the egocentric map the policy also sees (``memory.py``: what its own
+    depth frames and odometry showed); 0 = no memory, the paper's 5-frame policy."""
+    memory_cell: float = 0.3
+    """Cell size of that map in metres (64 cells of 0.3 m reach 9.6 m each way: a whole home)."""
+    previous_action: bool = False
+    """Append the previous action (zeros at an episode's first step) to the features."""
     demo_episodes: int = 0
     """Episodes of the ``frontier`` searcher put in a demonstration buffer before training."""
     demo_fraction: float = 0.0
@@ -204,10 +211,34 @@ def mlp(in_dim: int, hidden_dim: int, out_dim: int, layers: int) -> nn.Sequentia
     return nn.Sequential(*modules)
 
 
+def feature_dim(cfg: Config) -> int:
+    """Width of ``features``: the latent, the mask features, the head (the memory's vector, the
+    last action)."""
+    from .memory import VECTOR
+
+    memory = len(VECTOR) if cfg.memory_size else 0
+    return (
+        cfg.latent_dim + MASK_DIM + HEAD_DIM + memory + (ACTION_DIM if cfg.previous_action else 0)
+    )
+
+
+def memory_convs(cfg: Config) -> nn.Sequential:
+    """Three stride-2 convs over the unpacked egocentric map (``memory.LAYERS`` channels)."""
+    from .memory import LAYERS
+
+    return nn.Sequential(
+        nn.Conv2d(len(LAYERS), 16, 3, stride=2), nn.ReLU(),
+        nn.Conv2d(16, 32, 3, stride=2), nn.ReLU(),
+        nn.Conv2d(32, 32, 3, stride=2), nn.ReLU(),
+    )  # fmt: skip
+
+
 class Encoder(nn.Module):
     """CURL's pixel encoder: 3x3 convs (first stride 2) with ReLU, then fc, LayerNorm, tanh.
 
-    Input: uint8 depth stacks ``[B, K, S, S]``; output ``[B, latent_dim]``.
+    Input: uint8 depth stacks ``[B, K, S, S]`` (and, with ``memory_size``, the unpacked maps
+    ``[B, C, M, M]``, whose convs' output joins the depth's before the fc); output
+    ``[B, latent_dim]``.
     """
 
     def __init__(self, cfg: Config):
@@ -219,40 +250,56 @@ class Encoder(nn.Module):
         self.convs = nn.Sequential(*layers)
         with torch.no_grad():
             n = self.convs(torch.zeros(1, cfg.history, cfg.crop_size, cfg.crop_size)).numel()
+        self.memory_convs = memory_convs(cfg) if cfg.memory_size else None
+        if self.memory_convs is not None:
+            from .memory import LAYERS
+
+            with torch.no_grad():
+                probe = torch.zeros(1, len(LAYERS), cfg.memory_size, cfg.memory_size)
+                n += self.memory_convs(probe).numel()
         self.fc = nn.Linear(n, cfg.latent_dim)
         self.norm = nn.LayerNorm(cfg.latent_dim)
 
-    def forward(self, depth: torch.Tensor, detach_convs: bool = False) -> torch.Tensor:
+    def forward(self, depth: torch.Tensor, memory: torch.Tensor | None = None,
+                detach_convs: bool = False) -> torch.Tensor:  # fmt: skip
         h = self.convs(depth.float() / 255.0).flatten(1)
+        if self.memory_convs is not None:
+            h = torch.cat([h, self.memory_convs(memory).flatten(1)], dim=1)
         if detach_convs:
             h = h.detach()
         return torch.tanh(self.norm(self.fc(h)))
 
 
-def features(encoder: Encoder, depth, mask, head, detach_convs=False) -> torch.Tensor:
-    """Section 4.2: the depth embedding concatenated with the mask features and head angles."""
-    return torch.cat([encoder(depth, detach_convs), mask, head], dim=1)
+def features(encoder: Encoder, obs: dict, detach_convs: bool = False) -> torch.Tensor:
+    """Section 4.2: the depth embedding concatenated with the mask features and head angles
+    (and the memory's vector and the previous action, when the recipe has them). ``obs``:
+    tensors ``depth``, ``mask``, ``head`` (``memory``, ``memory_vector``, ``prev_action``)."""
+    parts = [encoder(obs["depth"], obs.get("memory"), detach_convs), obs["mask"], obs["head"]]
+    for key in ("memory_vector", "prev_action"):
+        if key in obs:
+            parts.append(obs[key])
+    return torch.cat(parts, dim=1)
 
 
 class Actor(nn.Module):
     """Tanh-squashed Gaussian policy on the features. Its conv layers are the critic's (tied)."""
 
-    def __init__(self, cfg: Config, convs: nn.Sequential):
+    def __init__(self, cfg: Config, convs: tuple[nn.Sequential, nn.Sequential | None]):
         super().__init__()
         self.encoder = Encoder(cfg)
-        self.encoder.convs = convs  # shared with the critic, never moved by the actor loss
-        in_dim = cfg.latent_dim + MASK_DIM + HEAD_DIM
-        self.trunk = mlp(in_dim, cfg.hidden_dim, 2 * ACTION_DIM, cfg.hidden_layers)
+        self.encoder.convs = convs[0]  # shared with the critic, never moved by the actor loss
+        self.encoder.memory_convs = convs[1]
+        self.trunk = mlp(feature_dim(cfg), cfg.hidden_dim, 2 * ACTION_DIM, cfg.hidden_layers)
         self.log_std_min, self.log_std_max = cfg.log_std_bounds
 
-    def mean_action(self, depth, mask, head) -> torch.Tensor:
+    def mean_action(self, obs: dict) -> torch.Tensor:
         """The deterministic action ``tanh(mu)`` (evaluation mode; draws no random numbers)."""
-        h = features(self.encoder, depth, mask, head, detach_convs=True)
+        h = features(self.encoder, obs, detach_convs=True)
         return torch.tanh(self.trunk(h).chunk(2, dim=-1)[0])
 
-    def forward(self, depth, mask, head, generator: torch.Generator | None = None):
+    def forward(self, obs: dict, generator: torch.Generator | None = None):
         """Returns ``(mean action, sampled action, log-prob of the sample)``, actions in [-1, 1]."""
-        h = features(self.encoder, depth, mask, head, detach_convs=True)
+        h = features(self.encoder, obs, detach_convs=True)
         mu, log_std = self.trunk(h).chunk(2, dim=-1)
         log_std = torch.tanh(log_std)
         log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (log_std + 1)
@@ -271,12 +318,12 @@ class Critic(nn.Module):
     def __init__(self, cfg: Config):
         super().__init__()
         self.encoder = Encoder(cfg)
-        in_dim = cfg.latent_dim + MASK_DIM + HEAD_DIM + ACTION_DIM
+        in_dim = feature_dim(cfg) + ACTION_DIM
         self.q1 = mlp(in_dim, cfg.hidden_dim, 1, cfg.hidden_layers)
         self.q2 = mlp(in_dim, cfg.hidden_dim, 1, cfg.hidden_layers)
 
-    def forward(self, depth, mask, head, action, detach_encoder=False):
-        h = features(self.encoder, depth, mask, head)
+    def forward(self, obs: dict, action, detach_encoder=False):
+        h = features(self.encoder, obs)
         if detach_encoder:
             h = h.detach()
         ha = torch.cat([h, action], dim=1)
@@ -321,13 +368,12 @@ class SacCurl:
         torch.manual_seed(seed)
         self.critic = Critic(cfg).to(self.device)
         self.critic_target = copy.deepcopy(self.critic)
-        self.actor = Actor(cfg, self.critic.encoder.convs).to(self.device)
+        convs = (self.critic.encoder.convs, self.critic.encoder.memory_convs)
+        self.actor = Actor(cfg, convs).to(self.device)
         self.curl = Curl(cfg.latent_dim).to(self.device)
         self.log_alpha = torch.tensor(math.log(cfg.init_alpha), device=self.device).requires_grad_()
         self.target_entropy = -float(ACTION_DIM)  # -|A|
-        actor_params = [
-            p for n, p in self.actor.named_parameters() if not n.startswith("encoder.convs")
-        ]
+        actor_params = [p for n, p in self.actor.named_parameters() if "convs" not in n]
         self.actor_opt = torch.optim.Adam(actor_params, lr=cfg.actor_lr, betas=cfg.actor_betas)
         self.critic_opt = torch.optim.Adam(
             self.critic.parameters(), lr=cfg.critic_lr, betas=cfg.critic_betas
@@ -354,32 +400,39 @@ class SacCurl:
         def t(x, dtype=torch.float32):
             return torch.as_tensor(np.ascontiguousarray(x), device=self.device, dtype=dtype)
 
+        obs = {"depth": t(random_crop(batch.depth, size, rng), torch.uint8),
+               "mask": t(batch.mask), "head": t(batch.head)}  # fmt: skip
+        next_obs = {"depth": t(random_crop(batch.next_depth, size, rng), torch.uint8),
+                    "mask": t(batch.next_mask), "head": t(batch.next_head)}  # fmt: skip
+        if self.cfg.memory_size:
+            from .memory import unpack
+
+            obs["memory"], next_obs["memory"] = (
+                t(unpack(batch.memory)),
+                t(unpack(batch.next_memory)),
+            )
+            obs["memory_vector"] = t(batch.memory_vector)
+            next_obs["memory_vector"] = t(batch.next_memory_vector)
+        if self.cfg.previous_action:
+            obs["prev_action"], next_obs["prev_action"] = t(batch.prev_action), t(batch.action)
         return {
-            "depth": t(random_crop(batch.depth, size, rng), torch.uint8),
+            "obs": obs,
+            "next_obs": next_obs,
             "key_depth": t(random_crop(batch.depth, size, rng), torch.uint8),
-            "next_depth": t(random_crop(batch.next_depth, size, rng), torch.uint8),
-            "mask": t(batch.mask),
-            "head": t(batch.head),
             "action": t(batch.action),
             "expert": t(batch.expert),
             "reward": t(batch.reward),
             "done": t(batch.done),
-            "next_mask": t(batch.next_mask),
-            "next_head": t(batch.next_head),
             "demo": t(batch.demo, torch.bool),
         }
 
     def update_critic(self, b: dict[str, torch.Tensor]) -> float:
         with torch.no_grad():
-            _, next_action, next_log_prob = self.actor(
-                b["next_depth"], b["next_mask"], b["next_head"], self.generator
-            )
-            tq1, tq2 = self.critic_target(
-                b["next_depth"], b["next_mask"], b["next_head"], next_action
-            )
+            _, next_action, next_log_prob = self.actor(b["next_obs"], self.generator)
+            tq1, tq2 = self.critic_target(b["next_obs"], next_action)
             target_v = torch.min(tq1, tq2) - self.alpha * next_log_prob
             target_q = b["reward"] + (1 - b["done"]) * self.cfg.gamma * target_v
-        q1, q2 = self.critic(b["depth"], b["mask"], b["head"], b["action"])
+        q1, q2 = self.critic(b["obs"], b["action"])
         loss = F.mse_loss(q1, target_q) + F.mse_loss(q2, target_q)
         self.critic_opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -387,8 +440,8 @@ class SacCurl:
         return loss.item()
 
     def update_actor_and_alpha(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
-        mean, action, log_prob = self.actor(b["depth"], b["mask"], b["head"], self.generator)
-        q1, q2 = self.critic(b["depth"], b["mask"], b["head"], action, detach_encoder=True)
+        mean, action, log_prob = self.actor(b["obs"], self.generator)
+        q1, q2 = self.critic(b["obs"], action, detach_encoder=True)
         loss = (self.alpha.detach() * log_prob - torch.min(q1, q2)).mean()
         bc = torch.zeros((), device=self.device)
         if self.cfg.bc_weight > 0 and bool(b["demo"].any()):
@@ -409,9 +462,10 @@ class SacCurl:
         }
 
     def update_curl(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
-        query = self.critic.encoder(b["depth"])
+        memory = b["obs"].get("memory")  # the map is not augmented: the same for both views
+        query = self.critic.encoder(b["obs"]["depth"], memory)
         with torch.no_grad():
-            key = self.critic_target.encoder(b["key_depth"])
+            key = self.critic_target.encoder(b["key_depth"], memory)
         logits = self.curl.logits(query, key)
         labels = torch.arange(logits.shape[0], device=self.device)
         loss = self.cfg.curl_weight * F.cross_entropy(logits, labels)
@@ -443,7 +497,7 @@ class SacCurl:
     def update_bc(self, batch: Batch, rng: np.random.Generator) -> float:
         """Behaviour cloning of actor and encoder (CPU recipe's warm start on demonstrations)."""
         b = self.tensors(batch, rng)
-        h = features(self.critic.encoder, b["depth"], b["mask"], b["head"])
+        h = features(self.critic.encoder, b["obs"])
         mu, _ = self.actor.trunk(h).chunk(2, dim=-1)
         loss = (torch.tanh(mu) - b["expert"]).pow(2).sum(-1).mean()
         self.bc_opt.zero_grad(set_to_none=True)
@@ -456,14 +510,13 @@ class SacCurl:
     # -- acting and checkpoints --------------------------------------------------------------
 
     @torch.no_grad()
-    def act(self, depth: np.ndarray, mask: np.ndarray, head: np.ndarray, deterministic: bool):
-        """One action for one observation: ``depth`` uint8 ``[K, crop, crop]`` (already cropped)."""
-        d = torch.as_tensor(depth[None], device=self.device)
-        m = torch.as_tensor(mask[None], device=self.device, dtype=torch.float32)
-        h = torch.as_tensor(head[None], device=self.device, dtype=torch.float32)
+    def act(self, obs: dict[str, np.ndarray], deterministic: bool) -> np.ndarray:
+        """One action for one observation: ``depth`` uint8 ``[K, crop, crop]`` (already cropped),
+        ``mask``, ``head`` (``memory`` packed ``[M, M]``, ``prev_action``), see ``obs_tensors``."""
+        o = obs_tensors(obs, self.device)
         if deterministic:
-            return self.actor.mean_action(d, m, h)[0].cpu().numpy().astype(np.float32)
-        return self.actor(d, m, h, self.generator)[1][0].cpu().numpy().astype(np.float32)
+            return self.actor.mean_action(o)[0].cpu().numpy().astype(np.float32)
+        return self.actor(o, self.generator)[1][0].cpu().numpy().astype(np.float32)
 
     def state_dict(self) -> dict:
         state = {
@@ -491,3 +544,17 @@ class SacCurl:
             getattr(self, name).load_state_dict(state[name])
         self.generator.set_state(state["generator"])
         self.updates = int(state["updates"])
+
+
+def obs_tensors(obs: dict[str, np.ndarray], device) -> dict[str, torch.Tensor]:
+    """One prepared observation (numpy, no batch axis) as the networks' batch of one; a packed
+    ``memory`` map is unpacked."""
+    out = {"depth": torch.as_tensor(np.ascontiguousarray(obs["depth"][None]), device=device)}
+    for key in ("mask", "head", "memory_vector", "prev_action"):
+        if key in obs:
+            out[key] = torch.as_tensor(np.asarray(obs[key], np.float32)[None], device=device)
+    if "memory" in obs:
+        from .memory import unpack
+
+        out["memory"] = torch.as_tensor(unpack(np.asarray(obs["memory"])[None]), device=device)
+    return out

@@ -6,6 +6,11 @@ streaming mode, builds the observation itself: it keeps the last K depth frames 
 frame's episode changes), computes the mask features of the newest mask with the simulator's
 ``mask_features``, and takes the head angles from the latest ``head/state`` (or, before one
 arrives, from the angles the frame was rendered at).
+
+A policy with memory (``needs_state``: a map built from its own frames and odometry) gets its
+odometry from the frame's camera pose when streaming, and from ``ActRequest.state`` when served;
+requests of one ``episode`` share a memory, and imagined requests (``imagine``) act on a copy of
+it (``LearnedPolicy.fork``) so that the replanner's rollouts never enter it.
 """
 
 from __future__ import annotations
@@ -30,6 +35,9 @@ class PolicyServer:
         self.frames: np.ndarray | None = None
         self.episode: int | None = None
         self.head: tuple[float, float] | None = None  # (tilt, pan) from head/state
+        self.needs_state = bool(getattr(policy, "needs_state", False))
+        self.served_episode: int | None = None  # the episode of policy/act's memory
+        self.imagined = None  # the fork imagined requests act on
 
     def act_request(self, req: ActRequest) -> ActReply:
         """``policy/act``: the action for the observation in the request."""
@@ -40,7 +48,35 @@ class PolicyServer:
         if mask.shape != (29,):
             raise ValueError(f"ActRequest.mask_features must have 29 values, got {mask.shape}")
         obs = {"depth": depth, "mask": mask, "head": np.array([req.tilt, req.pan], np.float32)}
-        return ActReply(action=self._act(obs, bool(req.deterministic)))
+        state = np.asarray(req.state, np.float64)
+        if state.size == 0 and self.needs_state:
+            raise ValueError(
+                "this policy keeps a map and needs odometry: set ActRequest.state to "
+                "[x, y, yaw, height, tilt, pan] of the newest frame"
+            )
+        if state.size and (state.shape != (6,) or not np.isfinite(state).all()):
+            raise ValueError(f"ActRequest.state must be 6 finite numbers, got {state.tolist()}")
+        if req.imagine not in ("", "start", "continue"):
+            raise ValueError(
+                f"ActRequest.imagine must be '', 'start' or 'continue', got {req.imagine!r}"
+            )
+        info = {"state": state} if state.size else None
+        policy = self._served_policy(int(req.episode), req.imagine)
+        return ActReply(action=self._act(obs, bool(req.deterministic), info, policy))
+
+    def _served_policy(self, episode: int, imagine: str):
+        """The policy (or the imagined fork of it) that answers this request."""
+        if not self.needs_state:
+            return self.policy
+        if episode != self.served_episode:
+            self.policy.reset()
+            self.served_episode, self.imagined = episode, None
+        if imagine == "start" or (imagine == "continue" and self.imagined is None):
+            self.imagined = self.policy.fork()
+        if imagine:
+            return self.imagined
+        self.imagined = None
+        return self.policy
 
     def on_head(self, msg: HeadState) -> None:
         if not msg.stale and np.isfinite([msg.tilt, msg.pan]).all():
@@ -71,9 +107,15 @@ class PolicyServer:
             "mask": mask_features(np.asarray(msg.mask)),
             "head": np.array([tilt, pan], np.float32),
         }
-        action = self._act(obs, self.deterministic)
+        info = None
+        if self.needs_state:  # odometry: where the frame was seen from
+            from .memory import state_from_camera_pose
+
+            info = {"state": state_from_camera_pose(msg.camera_pose, msg.tilt, msg.pan)}
+        action = self._act(obs, self.deterministic, info)
         return Action(stamp=msg.stamp, values=action, episode=msg.episode, step=msg.step)
 
-    def _act(self, obs: dict, deterministic: bool) -> np.ndarray:
-        action = np.asarray(self.policy.act(obs, deterministic=deterministic), np.float32)
+    def _act(self, obs: dict, deterministic: bool, info: dict | None = None, policy=None):
+        policy = self.policy if policy is None else policy
+        action = np.asarray(policy.act(obs, deterministic=deterministic, info=info), np.float32)
         return np.clip(action, -1.0, 1.0)

@@ -80,11 +80,13 @@ class Trainer:
         self.head_enabled, self.progress_bar = head_enabled, progress_bar
         self.env_overrides = env_overrides or {}
         self.agent = SacCurl(cfg, device=device, seed=seed)
-        self.replay = FrameReplay(cfg.buffer_size, cfg.frame_size, cfg.history)
+        self.replay = FrameReplay(cfg.buffer_size, cfg.frame_size, cfg.history,
+                                  memory_size=cfg.memory_size)  # fmt: skip
         self.demos = None
         if cfg.demo_episodes > 0:
             episodes = cfg.demo_episodes + cfg.dagger_rounds * cfg.dagger_episodes  # 101 slots each
-            self.demos = FrameReplay(episodes * 101, cfg.frame_size, cfg.history, is_demo=True)
+            self.demos = FrameReplay(episodes * 101, cfg.frame_size, cfg.history, is_demo=True,
+                                     memory_size=cfg.memory_size)  # fmt: skip
         self.rng = np.random.default_rng(seed)
         self.progress = Progress()
         self._eval_env = None
@@ -166,16 +168,39 @@ class Trainer:
         teacher's action is executed with probability ``beta``, else the student's."""
         obs, info = env.reset(seed=seed)
         teacher.reset(info)
-        self.demos.add_reset(newest_frame(obs, self.cfg), obs["mask"], obs["head"])
+        memory = self._memory()
+        self.demos.add_reset(newest_frame(obs, self.cfg), obs["mask"], obs["head"],
+                             memory=memory(obs, info, None))  # fmt: skip
+        if student is not None:
+            student.reset(info)
         done = False
         while not done:
             label = teacher.act(obs, info=info)
             use_teacher = student is None or self.rng.random() < beta
-            action = label if use_teacher else student.act(obs, deterministic=True)
+            if student is not None:  # always asked: its memory must see every step
+                proposal = student.act(obs, deterministic=True, info=info)
+            action = label if use_teacher else proposal
+            if student is not None:
+                student.last_action = np.asarray(action, np.float32)  # what was executed
             obs, reward, terminated, truncated, info = env.step(action)
             self.demos.add_step(action, reward, terminated, newest_frame(obs, self.cfg), obs["mask"],
-                                obs["head"], expert=label)  # fmt: skip
+                                obs["head"], expert=label, memory=memory(obs, info, action))  # fmt: skip
             done = terminated or truncated
+
+    def _memory(self):
+        """A per-episode memory for the replay, ``(obs, info, last action) -> (packed map,
+        vector)`` (None when the recipe has no memory)."""
+        if not self.cfg.memory_size:
+            return lambda obs, info, last_action: None
+        from .memory import EgoMemory
+
+        builder = EgoMemory(self.cfg.memory_size, self.cfg.memory_cell)
+
+        def observe(obs, info, last_action):
+            packed = builder.observe(obs["depth"][0], obs["mask"], info["state"], last_action)
+            return packed, builder.vector.copy()
+
+        return observe
 
     def _clone(self) -> None:
         for _ in self._bar(range(self.cfg.bc_pretrain_updates), "behaviour cloning"):
@@ -225,19 +250,20 @@ class Trainer:
         """One training episode (it ends early when ``total_steps`` is reached)."""
         cfg, p = self.cfg, self.progress
         obs, info = env.reset(seed=episode_seed(self.seed, p.episode))
-        self.replay.add_reset(newest_frame(obs, cfg), obs["mask"], obs["head"])
+        memory = self._memory()
+        packed = memory(obs, info, None)
+        self.replay.add_reset(newest_frame(obs, cfg), obs["mask"], obs["head"], memory=packed)
         episode_return, done = 0.0, False
+        action = np.zeros(5, np.float32)
         while not done and p.step < cfg.total_steps:
             if p.step < cfg.learning_starts:
                 action = self.rng.uniform(-1, 1, 5).astype(np.float32)
             else:
-                action = self.agent.act(
-                    self._crop(obs), obs["mask"], obs["head"], deterministic=False
-                )
+                action = self.agent.act(self._prepare(obs, packed, action), deterministic=False)
             obs, reward, terminated, truncated, info = env.step(action)
-            self.replay.add_step(
-                action, reward, terminated, newest_frame(obs, cfg), obs["mask"], obs["head"]
-            )
+            packed = memory(obs, info, action)
+            self.replay.add_step(action, reward, terminated, newest_frame(obs, cfg), obs["mask"],
+                                 obs["head"], memory=packed)  # fmt: skip
             episode_return += float(reward)
             done = terminated or truncated
             p.step += 1
@@ -258,11 +284,18 @@ class Trainer:
             writer.add_scalar("episode/success", float(bool(info.get("success", False))), p.step)
             bar.set_postfix(ep=p.episode, success=f"{p.successes / max(1, p.finished):.2f}")
 
-    def _crop(self, obs: dict) -> np.ndarray:
+    def _prepare(self, obs: dict, memory, last_action: np.ndarray) -> dict[str, np.ndarray]:
+        """The agent's observation (as ``LearnedPolicy.prepare`` builds it)."""
         from .replay import center_crop
 
-        return center_crop(preprocess_depth(obs["depth"], self.cfg.image_size, self.cfg.pool),
-                           self.cfg.crop_size)  # fmt: skip
+        depth = preprocess_depth(obs["depth"], self.cfg.image_size, self.cfg.pool)
+        prepared = {"depth": center_crop(depth, self.cfg.crop_size), "mask": obs["mask"],
+                    "head": obs["head"]}  # fmt: skip
+        if memory is not None:
+            prepared["memory"], prepared["memory_vector"] = memory
+        if self.cfg.previous_action:
+            prepared["prev_action"] = last_action
+        return prepared
 
     def _evaluate(self, writer) -> None:
         """Deterministic evaluation on fixed scenarios (1.65 m, no-cabinets); one metrics line."""

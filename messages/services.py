@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from .core import Message, NDArray, message, ndarray
 
 
@@ -26,13 +28,24 @@ class RenderReply(Message):
 
 @message("egoseek/ActRequest")
 class ActRequest(Message):
-    """A policy observation: depth history ``[K, H, W]`` (newest first), mask features, head."""
+    """A policy observation: depth history ``[K, H, W]`` (newest first), mask features, head.
+
+    For a policy with memory (a map of where it has looked), also the odometry ``state``
+    ``[x, y, yaw, height, tilt, pan]`` the newest frame was seen from (empty: none), the
+    ``episode`` (a new number starts a new memory) and ``imagine``: ``""`` for a real
+    observation (it enters the memory), ``"start"`` for the first step of an imagined rollout (a
+    copy of the memory is taken) and ``"continue"`` for the rollout's next steps (the copy
+    goes on; the real memory never sees imagined frames).
+    """
 
     depth: NDArray = ndarray("float32", (None, None, None))
     mask_features: NDArray = ndarray("float32", (None,))
     tilt: float = 0.0
     pan: float = 0.0
     deterministic: bool = True
+    state: NDArray = ndarray("float64", (None,), default=np.zeros(0))
+    episode: int = 0
+    imagine: str = ""
 
 
 @message("egoseek/ActReply")

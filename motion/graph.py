@@ -305,13 +305,26 @@ def build_replanner(node, p: dict) -> tuple[Replanner, Callable[[], tuple[int, n
         reply = render_client.call(RenderRequest(*(float(v) for v in state)), timeout=timeout)
         return np.asarray(reply.depth), np.asarray(reply.mask)
 
-    def policy(obs: dict, state: np.ndarray) -> np.ndarray:
+    episode = {"current": 0}
+
+    def act(obs: dict, state: np.ndarray, imagine: str = "") -> np.ndarray:
         tilt, pan = (float(v) for v in obs["head"])
-        req = ActRequest(depth=obs["depth"], mask_features=obs["mask"], tilt=tilt, pan=pan)
+        req = ActRequest(depth=obs["depth"], mask_features=obs["mask"], tilt=tilt, pan=pan,
+                         state=np.asarray(state, np.float64), episode=episode["current"],
+                         imagine=imagine)  # fmt: skip
         return np.asarray(act_client.call(req, timeout=timeout).action, np.float64)
+
+    def policy(obs: dict, state: np.ndarray) -> np.ndarray:
+        return act(obs, state)
+
+    def imagination():
+        """A rollout's policy: the policy node acts on a copy of its memory (ActRequest.imagine)."""
+        calls = iter(["start"])
+        return lambda obs, state: act(obs, state, next(calls, "continue"))
 
     def reset_episode() -> tuple[int, np.ndarray]:
         pose = reset_client.call(Empty(), timeout=max(timeout, 30.0))
+        episode["current"] = int(pose.episode)
         return pose.episode, np.array([pose.x, pose.y, pose.yaw, pose.height, 0.0, 0.0])
 
     generator = GeneratorClient(
@@ -331,6 +344,6 @@ def build_replanner(node, p: dict) -> tuple[Replanner, Callable[[], tuple[int, n
     )
     replanner = Replanner(
         render, policy, abstract_step(agent, sidesteps), generator, config,
-        clearance=scene.free_space.clearance, features=mask_features,
+        clearance=scene.free_space.clearance, features=mask_features, imagination=imagination,
     )  # fmt: skip
     return replanner, reset_episode

@@ -322,12 +322,15 @@ def policy_callable(policy, deterministic: bool = True) -> Policy:
 
 
 def imagination_copies(policy, deterministic: bool = True) -> Callable[[], Policy] | None:
-    """For a policy with memory (learning's frontier, noisy, random baselines), a factory of
-    copies to imagine with; None for a learned policy (stateless: it imagines as itself)."""
+    """For a policy with memory (learning's frontier, noisy, random baselines, a learned policy
+    with a map), a factory of copies to imagine with; None for a stateless learned policy (it
+    imagines as itself)."""
     from egoseek.learning.policy import LearnedPolicy
 
     if isinstance(policy, LearnedPolicy):
-        return None
+        if not policy.needs_state:
+            return None
+        return lambda: policy_callable(policy.fork(), deterministic)  # shares the weights
     return lambda: policy_callable(copy.deepcopy(policy), deterministic)
 
 

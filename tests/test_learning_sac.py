@@ -99,7 +99,7 @@ def test_contrastive_accuracy_rises_on_a_toy_set():
     batch = {"depth": images}
 
     def step():
-        b = {"depth": torch.as_tensor(random_crop(images, cfg.crop_size, rng)),
+        b = {"obs": {"depth": torch.as_tensor(random_crop(images, cfg.crop_size, rng))},
              "key_depth": torch.as_tensor(random_crop(images, cfg.crop_size, rng))}  # fmt: skip
         out = agent.update_curl(b)
         agent.update_targets()

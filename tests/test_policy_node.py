@@ -85,7 +85,9 @@ def test_policy_server_keeps_the_history_like_search_env(policy_file):
     server = PolicyServer(load_policy(policy_file))
     depth, mask = frames(2, n=7)
     seen = []
-    server.policy.act = lambda obs, deterministic=True: seen.append(obs) or np.zeros(5, np.float32)
+    server.policy.act = lambda obs, deterministic=True, info=None: (
+        seen.append(obs) or np.zeros(5, np.float32)
+    )
     for step in range(7):
         server.on_depth(DepthImage(stamp=0.0, depth=depth[step], mask=mask, episode=3, step=step,
                                    pan=0.2, tilt=-0.3))  # fmt: skip

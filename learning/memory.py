@@ -1,0 +1,153 @@
+"""The CPU recipe's memory: an egocentric top-down map of what the agent's own depth camera saw.
+
+A policy that sees only its last 5 frames cannot remember which rooms it has searched; the
+``frontier`` searcher can, because it keeps a map. ``EgoMemory`` gives a learned policy the same
+memory, built from nothing but its depth frames, its mask features and its odometry (the state
+``[x, y, yaw, height, tilt, pan]`` that ``info["state"]`` carries in SearchEnv and that the
+camera pose carries in the graph): it never reads the scene or the target.
+
+Each step ``observe`` integrates the newest frame into a world grid and returns the map around
+the agent, rotated into the body frame (forward is up, the agent at the centre), as one uint8 per
+cell with a bit per layer (``LAYERS``). ``unpack`` turns a batch of them into float channels for
+the network. ``vector`` holds what a map shows poorly (``VECTOR``): where the target was last
+seen, relative to the body, and whether the last move was blocked (odometry moved much less than
+the last action asked: what a bumper would say; the blocked cell also becomes an obstacle). Packed maps cost ``size * size`` bytes a step, so a replay of 100k steps at 48x48
+holds 230 MB of them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .baselines import (
+    MAX_STEP,
+    FrontierConfig,
+    OccupancyMap,
+    depth_points,
+    locate_target,
+    target_visible,
+)
+
+LAYERS = ("free", "obstacle", "visited", "target")
+"""Bit ``i`` of a packed cell is layer ``i``: floor the rays crossed, a depth point 5 cm-1.9 m
+high, a cell the body stood on, the back-projected target seen in the mask."""
+
+VECTOR = ("target_known", "target_forward", "target_left", "target_up", "blocked")
+"""``EgoMemory.vector``: 1 once the target was located; its last estimate in the body frame
+(metres / 5, height above the camera / 2); 1 when the last move was blocked."""
+
+
+class EgoMemory:
+    """A world grid of ``cell`` metres around the episode's start; ``observe`` returns the
+    ``size x size`` egocentric view of it."""
+
+    def __init__(self, size: int = 48, cell: float = 0.2, extent: float = 30.0):
+        self.size, self.cell = int(size), float(cell)
+        self.grid_cfg = FrontierConfig(cell=cell, extent=extent)
+        # body-frame offsets of the egocentric cells: row 0 is furthest ahead, the agent's own
+        # position is sampled by cell (size // 2, size // 2)
+        offsets = (self.size // 2 - np.arange(self.size)) * self.cell
+        self._forward, self._left = np.meshgrid(offsets, offsets, indexing="ij")
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (a new episode)."""
+        self.map: OccupancyMap | None = None
+        self.visited: np.ndarray | None = None
+        self.target: np.ndarray | None = None
+        self.target_xyz: np.ndarray | None = None
+        self.last_state: np.ndarray | None = None
+        self.vector = np.zeros(len(VECTOR), np.float32)
+
+    def observe(self, depth: np.ndarray, mask: np.ndarray, state: np.ndarray,
+                last_action: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+        """Integrate the newest depth frame ``[S, S]`` (normalised) and mask features ``[29]``
+        seen from ``state``, reached by ``last_action`` (None at an episode's start); the packed
+        egocentric map ``[size, size]`` uint8 (and ``self.vector`` updated)."""
+        state = np.asarray(state, np.float64)
+        if state.shape != (6,) or not np.isfinite(state).all():
+            raise ValueError(f"EgoMemory needs a finite state [x, y, yaw, height, tilt, pan], got "
+                             f"{state!r}")  # fmt: skip
+        depth = np.asarray(depth, np.float32)
+        if self.map is None:
+            self.map = OccupancyMap(self.grid_cfg, state[:2])
+            self.visited = np.zeros((self.map.n, self.map.n), bool)
+            self.target = np.zeros((self.map.n, self.map.n), bool)
+        camera, points, hit = depth_points(depth, state, stride=3)
+        self.map.integrate(camera, points, hit)
+        self.visited[self.map.cells(state[:2])] = True
+        if target_visible({"mask": mask}):
+            located = locate_target(depth, np.asarray(mask), state)
+            if located is not None:
+                self.target[self.map.cells(located[:2])] = True
+                self.target_xyz = located
+        blocked = self._blocked(state, last_action)
+        self.last_state = state.copy()
+        self.vector = self._vector(state, blocked)
+        return self.egocentric(state)
+
+    def _blocked(self, state: np.ndarray, last_action: np.ndarray | None) -> bool:
+        """The last move got less than half of the translation asked for; if so, mark the cell
+        just beyond the body in the asked direction as an obstacle."""
+        if last_action is None or self.last_state is None:
+            return False
+        ask = np.clip(np.asarray(last_action, np.float64)[:2], -1, 1) * MAX_STEP[:2]
+        c, s = math.cos(self.last_state[2]), math.sin(self.last_state[2])
+        ask_world = np.array([c * ask[0] - s * ask[1], s * ask[0] + c * ask[1]])
+        asked = float(np.hypot(*ask_world))
+        moved = float(np.hypot(*(state[:2] - self.last_state[:2])))
+        if asked < 0.02 or moved > 0.5 * asked:
+            return False
+        ahead = state[:2] + ask_world / asked * (self.grid_cfg.body_radius + 0.5 * self.cell)
+        self.map.obstacle_hits[self.map.cells(ahead)] += 1
+        return True
+
+    def _vector(self, state: np.ndarray, blocked: bool) -> np.ndarray:
+        vector = np.zeros(len(VECTOR), np.float32)
+        vector[4] = float(blocked)
+        if self.target_xyz is not None:
+            offset = self.target_xyz[:2] - state[:2]
+            c, s = math.cos(state[2]), math.sin(state[2])
+            vector[:4] = (1.0, (c * offset[0] + s * offset[1]) / 5.0,
+                          (-s * offset[0] + c * offset[1]) / 5.0,
+                          (self.target_xyz[2] - state[3]) / 2.0)  # fmt: skip
+        return vector
+
+    def egocentric(self, state: np.ndarray) -> np.ndarray:
+        """The packed map around ``state``, forward up (nearest cell; off the grid: nothing)."""
+        x, y, yaw = float(state[0]), float(state[1]), float(state[2])
+        c, s = math.cos(yaw), math.sin(yaw)
+        wx = x + c * self._forward - s * self._left
+        wy = y + s * self._forward + c * self._left
+        ij = np.floor((np.stack([wx, wy], -1) - self.map.origin) / self.cell).astype(np.int64)
+        inside = ((ij >= 0) & (ij < self.map.n)).all(-1)
+        rows, cols = np.clip(ij[..., 1], 0, self.map.n - 1), np.clip(ij[..., 0], 0, self.map.n - 1)
+        layers = (
+            self.map.free_hits[rows, cols] > 0,
+            self.map.obstacle_hits[rows, cols] > 0,
+            self.visited[rows, cols],
+            self.target[rows, cols],
+        )
+        packed = np.zeros((self.size, self.size), np.uint8)
+        for bit, layer in enumerate(layers):
+            packed |= (layer & inside).astype(np.uint8) << bit
+        return packed
+
+
+def unpack(packed: np.ndarray) -> np.ndarray:
+    """``[..., M, M]`` uint8 -> ``[..., len(LAYERS), M, M]`` float32 of 0/1."""
+    bits = np.arange(len(LAYERS), dtype=np.uint8)
+    return ((packed[..., None, :, :] >> bits[:, None, None]) & 1).astype(np.float32)
+
+
+def state_from_camera_pose(world_from_camera: np.ndarray, tilt: float, pan: float) -> np.ndarray:
+    """The abstract state ``[x, y, yaw, height, tilt, pan]`` of a camera pose (the inverse of
+    ``sim.render.camera_pose_from_state``): what the policy node gives its memory."""
+    pose = np.asarray(world_from_camera, np.float64)
+    if pose.shape != (4, 4) or not np.isfinite(pose).all():
+        raise ValueError(f"camera_pose must be a finite 4x4 matrix, got shape {pose.shape}")
+    heading = math.atan2(pose[1, 1], pose[0, 1]) - math.pi / 2  # the camera's +Y is its left
+    yaw = (heading - pan + math.pi) % (2 * math.pi) - math.pi
+    return np.array([pose[0, 3], pose[1, 3], yaw, pose[2, 3], tilt, pan])

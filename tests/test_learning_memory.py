@@ -1,0 +1,224 @@
+"""The CPU recipe's memory: the egocentric map from real renders, odometry from camera poses, a
+policy that keeps it (and forks it for imagination), training with it, and serving it."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from egoseek.learning.memory import LAYERS, EgoMemory, state_from_camera_pose, unpack
+from egoseek.learning.policy import LearnedPolicy, PolicyError, policy_payload
+from egoseek.learning.sac_curl import SacCurl, cpu
+from egoseek.learning.serving import PolicyServer
+from egoseek.learning.train import Trainer, make_env, train
+from egoseek.messages import ActRequest, DepthImage
+from egoseek.sim.mask_features import mask_features
+from egoseek.sim.render import camera_pose_from_state
+
+FREE, OBSTACLE, VISITED, TARGET = (1 << i for i in range(len(LAYERS)))
+
+
+def small_memory_cpu(**overrides):
+    base = dict(hidden_dim=16, latent_dim=8, conv_filters=4, train_homes=1, eval_episodes=1,
+                log_every=20, total_steps=120, batch_size=8, demo_episodes=1,
+                bc_pretrain_updates=3, dagger_rounds=1, dagger_episodes=1, eval_every=1000,
+                checkpoint_every=60, memory_size=16, memory_cell=0.5, previous_action=True)  # fmt: skip
+    return dataclasses.replace(cpu(), **{**base, **overrides})
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_state_from_camera_pose_inverts_the_renderer():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        state = np.array([*rng.uniform(-5, 5, 2), rng.uniform(-3.1, 3.1), rng.uniform(0.4, 1.8),
+                          rng.uniform(-1.0, 0.6), rng.uniform(-1.4, 1.4)])  # fmt: skip
+        back = state_from_camera_pose(camera_pose_from_state(state), state[4], state[5])
+        np.testing.assert_allclose(back, state, atol=1e-9)
+    with pytest.raises(ValueError, match="4x4"):
+        state_from_camera_pose(np.eye(3), 0.0, 0.0)
+
+
+def test_unpack_gives_one_channel_per_layer():
+    packed = np.array([[[FREE | VISITED, OBSTACLE], [TARGET, 0]]], np.uint8)
+    maps = unpack(packed)
+    assert maps.shape == (1, 4, 2, 2)
+    assert maps[0, :, 0, 0].tolist() == [1, 0, 1, 0] and maps[0, :, 1, 0].tolist() == [0, 0, 0, 1]
+
+
+def test_the_map_shows_what_the_camera_saw_in_the_body_frame():
+    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, head_height=1.65,
+                   height_noise=0.0, placement="no-cabinets")  # fmt: skip
+    obs, info = env.reset(seed=1)
+    memory = EgoMemory(size=32, cell=0.25)
+    packed = memory.observe(obs["depth"][0], obs["mask"], info["state"])
+    assert packed.shape == (32, 32) and packed.dtype == np.uint8
+    assert packed[16, 16] & VISITED  # the agent stands at the centre
+    rows = np.nonzero(packed & (FREE | OBSTACLE))[0]
+    assert rows.size > 20 and np.mean(rows < 16) > 0.9  # what it saw lies ahead (rows above)
+    # turned half a circle on the spot, the same world map is seen behind (rows below)
+    turned = info["state"].copy()
+    turned[2] += np.pi
+    rows_behind = np.nonzero(memory.egocentric(turned) & (FREE | OBSTACLE))[0]
+    assert np.mean(rows_behind > 15) > 0.9
+    memory.reset()
+    assert memory.map is None
+    with pytest.raises(ValueError, match="finite state"):
+        memory.observe(obs["depth"][0], obs["mask"], np.full(6, np.nan))
+
+
+def test_the_target_layer_marks_a_target_in_view():
+    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, head_height=1.65,
+                   height_noise=0.0, placement="no-cabinets")  # fmt: skip
+    from egoseek.learning.baselines import target_visible
+
+    for seed in range(40):  # find a start that sees the target
+        obs, info = env.reset(seed=seed)
+        if target_visible(obs):
+            break
+    else:
+        pytest.skip("no start with the target in view in 40 resets")
+    packed = EgoMemory(size=48, cell=0.2).observe(obs["depth"][0], obs["mask"], info["state"])
+    assert (packed & TARGET).any()
+
+
+def test_a_blocked_move_sets_the_flag_and_marks_an_obstacle():
+    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, head_height=1.65,
+                   height_noise=0.0, placement="no-cabinets")  # fmt: skip
+    obs, info = env.reset(seed=0)
+    memory = EgoMemory(size=32, cell=0.25)
+    memory.observe(obs["depth"][0], obs["mask"], info["state"])
+    forward = np.array([1.0, 0, 0, 0, 0], np.float32)
+    flags = []
+    for _ in range(60):  # walk straight ahead until a wall or furniture stops the body
+        obs, _, _, _, info = env.step(forward)
+        memory.observe(obs["depth"][0], obs["mask"], info["state"], forward)
+        flags.append(memory.vector[4])
+        if flags[-1]:
+            break
+    assert flags[-1] == 1.0 and not any(flags[:-1]) and info["collisions"] > 0
+    # standing still is not blocked
+    memory.observe(obs["depth"][0], obs["mask"], info["state"], np.zeros(5, np.float32))
+    assert memory.vector[4] == 0.0
+
+
+def memory_policy(tmp_path) -> LearnedPolicy:
+    payload = policy_payload(SacCurl(small_memory_cpu(), seed=0), recipe="cpu", steps=0, seed=0,
+                             head_enabled=True, wall_s=0.0)  # fmt: skip
+    torch.save(payload, tmp_path / "policy.pt")
+    return LearnedPolicy.load(tmp_path / "policy.pt")
+
+
+def test_a_memory_policy_needs_odometry_and_its_fork_leaves_it_alone(tmp_path):
+    policy = memory_policy(tmp_path)
+    env = make_env(policy.config, seed=0)
+    obs, info = env.reset(seed=2)
+    policy.reset(info)
+    assert policy.needs_state
+    with pytest.raises(PolicyError, match="needs odometry"):
+        policy.act(obs)
+    policy.act(obs, info=info)
+    start = info["state"].copy()
+    before = policy.memory.egocentric(start).copy()
+    twin = policy.fork()
+    for _ in range(4):
+        obs, _, _, _, info = env.step(np.array([1.0, 0, 1.0, 0, 1.0], np.float32))
+        twin.act(obs, info=info)
+    np.testing.assert_array_equal(policy.memory.egocentric(start), before)
+    assert not np.array_equal(twin.memory.egocentric(start), before)  # the twin saw more
+    assert twin.actor is policy.actor  # the fork shares the weights
+
+
+def test_the_cpu_recipe_trains_and_resumes_with_memory(tmp_path):
+    cfg = small_memory_cpu()
+    whole = Trainer(cfg, tmp_path / "whole", recipe="cpu", progress_bar=False)
+    whole.run()
+    assert whole.replay.memory.shape[1:] == (16, 16) and whole.replay.memory.any()
+    batch = whole.sample()
+    assert batch.memory.shape == (8, 16, 16) and batch.prev_action.shape == (8, 5)
+    # the replay's maps are the ones the policy builds for the same episode
+    first = Trainer(cfg, tmp_path / "split", recipe="cpu", progress_bar=False)
+    first.run(stop_at_step=60)
+    resumed = train(cfg, tmp_path / "split", recipe="cpu", resume=True, progress_bar=False)
+    assert resumed.step == 120
+    a = torch.load(tmp_path / "whole" / "checkpoint.pt", weights_only=False)
+    b = torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=False)
+    for key, value in a["agent"]["actor"].items():
+        assert torch.equal(value, b["agent"]["actor"][key]), key
+    np.testing.assert_array_equal(a["replay"]["arrays"]["memory"], b["replay"]["arrays"]["memory"])
+
+
+def test_replay_maps_equal_what_the_policy_builds(tmp_path):
+    from egoseek.learning.baselines import make_teacher
+
+    policy = memory_policy(tmp_path)
+    cfg = policy.config
+    trainer = Trainer(cfg, tmp_path / "run", recipe="cpu", progress_bar=False)
+    env = make_env(cfg, seed=0)
+    trainer._teach(env, make_teacher("frontier-simple"), policy, 0.0, seed=5)  # the student drives
+    n = trainer.demos.written
+    # the same episode again, the stored actions replayed: a fresh memory builds the same maps
+    obs, info = env.reset(seed=5)
+    memory = EgoMemory(cfg.memory_size, cfg.memory_cell)
+    for i in range(n):
+        last = trainer.demos.action[i - 1] if i else None
+        packed = memory.observe(obs["depth"][0], obs["mask"], info["state"], last)
+        np.testing.assert_array_equal(packed, trainer.demos.memory[i])
+        np.testing.assert_array_equal(memory.vector, trainer.demos.memory_vector[i])
+        if i + 1 < n:
+            obs, _, _, _, info = env.step(trainer.demos.action[i])
+    batch = trainer.demos.sample(np.random.default_rng(0), 16)
+    at = trainer.demos.ep_step[:n]
+    assert np.all(batch.prev_action[np.isin(batch.prev_action, 0).all(1)] == 0)
+    assert (at > 0).sum() == n - 1
+
+
+def test_policy_server_keeps_one_memory_per_episode_and_imagines_on_a_copy(tmp_path):
+    policy = memory_policy(tmp_path)
+    server = PolicyServer(policy)
+    env = make_env(policy.config, seed=0)
+    obs, info = env.reset(seed=4)
+
+    def request(obs, info, episode=1, imagine=""):
+        return ActRequest(depth=obs["depth"], mask_features=obs["mask"], tilt=float(obs["head"][0]),
+                          pan=float(obs["head"][1]), state=info["state"], episode=episode,
+                          imagine=imagine)  # fmt: skip
+
+    with pytest.raises(ValueError, match="needs odometry"):
+        server.act_request(ActRequest(depth=obs["depth"], mask_features=obs["mask"]))
+    with pytest.raises(ValueError, match="imagine"):
+        server.act_request(request(obs, info, imagine="maybe"))
+    server.act_request(request(obs, info))
+    real = policy.memory.egocentric(info["state"]).copy()
+    moved = obs
+    for step in range(3):
+        moved, _, _, _, moved_info = env.step(np.array([1.0, 0, 1.0, 0, 1.0], np.float32))
+        server.act_request(request(moved, moved_info, imagine="start" if step == 0 else "continue"))
+    np.testing.assert_array_equal(policy.memory.egocentric(info["state"]), real)
+    server.act_request(request(obs, info, episode=2))  # a new episode: a new memory
+    assert policy.memory.visited.sum() == 1
+
+
+def test_streaming_odometry_comes_from_the_frames_camera_pose(tmp_path):
+    policy = memory_policy(tmp_path)
+    server = PolicyServer(policy)
+    env = make_env(policy.config, seed=0)
+    obs, info = env.reset(seed=6)
+    state = info["state"]
+    depth = obs["depth"][0]
+    mask = np.zeros(depth.shape, np.uint8)
+    msg = DepthImage(stamp=0.0, depth=depth, mask=mask, camera_pose=camera_pose_from_state(state),
+                     tilt=float(state[4]), pan=float(state[5]), episode=3)  # fmt: skip
+    server.on_depth(msg)
+    expected = EgoMemory(policy.config.memory_size, policy.config.memory_cell)
+    expected = expected.observe(depth, mask_features(mask), state)
+    np.testing.assert_array_equal(policy.memory.egocentric(state), expected)
