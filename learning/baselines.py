@@ -64,7 +64,12 @@ class NoisyPolicy:
         self.seen = self.seen or target_visible(obs)
         if self.seen:
             return self.inner.act(obs, deterministic=deterministic, info=info)
-        return self.random.act(obs)
+        if getattr(self.inner, "needs_state", False):  # a policy with a map sees every frame
+            self.inner.act(obs, deterministic=deterministic, info=info)
+        action = self.random.act(obs)
+        if hasattr(self.inner, "last_action"):
+            self.inner.last_action = action.copy()  # what was executed
+        return action
 
 
 _RAYS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -147,6 +152,10 @@ class FrontierConfig:
     """Steps between re-plans of the path to the current goal."""
     unknown_cost: float = 3.0
     """Cost per cell of crossing unknown space on the way to a seen target (seen floor: 1)."""
+    smooth: bool = False
+    """Walk forward at a speed that falls with the heading error (cos^2) instead of only when
+    within 0.8 rad of the waypoint: a teacher whose actions change smoothly with the state is
+    easier to clone (an average of "walk" and "stop" walks into furniture)."""
 
 
 class OccupancyMap:
@@ -386,7 +395,11 @@ class FrontierPolicy:
             forward, lateral = c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1]
             heading = math.atan2(offset[1], offset[0])
             action[2] = _wrap(heading - yaw) / MAX_STEP[2]
-            if abs(_wrap(heading - yaw)) < 0.8:  # walk forward once roughly facing the goal
+            if self.cfg.smooth:
+                error = _wrap(heading - yaw)
+                speed = math.cos(error) ** 2 if abs(error) < math.pi / 2 else 0.0
+                action[0] = speed * math.hypot(forward, lateral) / MAX_STEP[0]
+            elif abs(_wrap(heading - yaw)) < 0.8:  # walk forward once roughly facing the goal
                 action[0] = forward / MAX_STEP[0]
             action[1] = lateral / MAX_STEP[1] if self.cfg.lateral else 0.0
             step = np.clip(action[:2], -1, 1) * MAX_STEP[:2]
@@ -411,7 +424,13 @@ def make_teacher(name: str) -> FrontierPolicy:
         return FrontierPolicy()
     if name == "frontier-simple":
         return FrontierPolicy(FrontierConfig(walk_pan=0.0, lateral=False))
-    raise ValueError(f"unknown teacher {name!r}: use 'frontier' or 'frontier-simple'")
+    if name == "frontier-smooth":  # the memory recipe's teacher: smooth, re-planned every step
+        return FrontierPolicy(
+            FrontierConfig(walk_pan=0.0, lateral=False, smooth=True, replan_every=1)
+        )
+    raise ValueError(
+        f"unknown teacher {name!r}: use 'frontier', 'frontier-simple' or 'frontier-smooth'"
+    )
 
 
 def _wrap(angle: float) -> float:

@@ -62,7 +62,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         "--recipe", choices=("paper", "cpu"), default="cpu", help="cpu (default) or paper"
     )
     train.add_argument("--out", required=True, help="run folder (checkpoint, policy, TensorBoard)")
-    train.add_argument("--steps", type=int, help="environment steps (paper: 750000, cpu: 150000)")
+    train.add_argument(
+        "--steps", type=int, help="environment steps of SAC (paper: 750000; cpu: 0, imitation only)"
+    )
     train.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     train.add_argument("--seed", type=int, default=0, help="seed of everything (0)")
     train.add_argument("--device", default="cpu", help="cpu or cuda")
@@ -81,7 +83,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     ev.add_argument(
         "--policy",
         default="default",
-        help="default | PATH | random | noisy | frontier | frontier-simple",
+        help="default | PATH | random | noisy | frontier | frontier-simple | frontier-smooth",
     )
     ev.add_argument("--episodes", type=int, default=100, help="scenarios per cell (100)")
     ev.add_argument("--head-height", type=float, default=1.65, help="camera height in m (1.65)")
@@ -118,8 +120,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
 def cmd_train(args: argparse.Namespace) -> int:
     import dataclasses
 
-    if args.steps is not None and args.steps < 1:
-        raise CliError(f"--steps must be positive, got {args.steps}")
+    if args.steps is not None and args.steps < 0:
+        raise CliError(f"--steps must be 0 or more, got {args.steps}")
     import torch
 
     from .sac_curl import RECIPES

@@ -29,7 +29,7 @@ from .baselines import NoisyPolicy, RandomPolicy, make_teacher
 
 POLICY_FORMAT = "egoseek-policy/1"
 DEFAULT_POLICY = Path(__file__).parent / "policies" / "default.pt"
-BASELINES = ("random", "noisy", "frontier", "frontier-simple")
+BASELINES = ("random", "noisy", "frontier", "frontier-simple", "frontier-smooth")
 
 
 class PolicyError(ValueError):
@@ -213,7 +213,7 @@ def load_policy(name: str | Path, device: str = "cpu", seed: int | None = None):
     name = str(name)
     if name == "random":
         return RandomPolicy(seed)
-    if name in ("frontier", "frontier-simple"):
+    if name in ("frontier", "frontier-simple", "frontier-smooth"):
         return make_teacher(name)
     if name == "noisy" or name.startswith("noisy:"):
         inner = name.partition(":")[2] or "default"

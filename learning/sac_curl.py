@@ -111,8 +111,9 @@ class Config:
     """Behaviour-cloning updates of actor and encoder on the demonstrations before SAC (per
     DAgger round, and once more after the last)."""
     teacher: str = "frontier"
-    """The searcher imitated: ``frontier`` (the baseline as it is) or ``frontier-simple`` (no head
-    scan while walking, no side-steps: easier to imitate from 5 frames; see docs/learning.md)."""
+    """The searcher imitated: ``frontier`` (the baseline as it is), ``frontier-simple`` (no head
+    scan while walking, no side-steps) or ``frontier-smooth`` (that, re-planned every step, its
+    walking speed falling smoothly with the heading error: the easiest to clone; docs/learning.md)."""
     dagger_rounds: int = 0
     """DAgger rounds after the first behaviour cloning: the student drives (the teacher's action
     is executed with probability ``dagger_beta ** round``), the teacher labels every step."""
@@ -158,35 +159,48 @@ def paper() -> Config:
 
 
 def cpu() -> Config:
-    """The CPU recipe: the same algorithm, sized to train on two cores in about two hours.
+    """The CPU recipe: imitation of a classical searcher by a policy with a memory, sized to
+    train on two cores in well under two hours.
 
-    Frames are rendered at the camera contract's 84x84 and pooled to 42x42 (crop 38); the heads
-    are 2 hidden layers of 256, the encoder 3 conv layers of 16 filters, batch 32; and the agent
-    starts by imitating the ``frontier`` searcher (100 demonstrations, behaviour cloning, two
-    DAgger rounds of 50 episodes), then SAC fine-tunes it with demonstrations mixed into each
-    batch and a behaviour-cloning term in the actor loss. docs/learning.md says why.
+    The policy sees what the paper's sees (5 depth frames, the mask features, the head angles)
+    and, in addition, an egocentric map of what its own frames showed (``memory.py``: 64 cells
+    of 0.3 m around it, with a vector for the last target estimate and a blocked-move flag) and
+    its previous action. Frames are rendered at the camera contract's 84x84 and pooled to 42x42
+    (crop 38); the heads are 2 hidden layers of 256, the encoders 3 conv layers each, latent 128,
+    batch 128.
+    It learns by DAgger from the ``frontier-smooth`` searcher: 150 demonstrations, behaviour
+    cloning, then 4 rounds of 100 episodes that the student drives more and more (the teacher's
+    action executed with probability 0.5, 0.25, 0.125, 0.0625), every step labelled by the
+    teacher, 3,000 cloning updates after each. SAC fine-tuning after it is off
+    (``total_steps=0``): in our runs it did not improve the cloned policy; ``--steps N`` turns
+    it on (demonstrations mixed into each batch, a cloning term in the actor loss, the critic
+    warmed up first). docs/learning.md has every run.
     """
     return Config(
         image_size=84,
         pool=2,
         crop_size=38,
-        total_steps=150_000,
+        total_steps=0,
         buffer_size=100_000,
-        batch_size=32,
+        batch_size=128,
         learning_starts=0,
         update_every=1,
         hidden_layers=3,
         hidden_dim=256,
         conv_layers=3,
         conv_filters=16,
-        latent_dim=64,
+        latent_dim=128,
         curl_weight=1.0,
-        demo_episodes=100,
+        memory_size=64,
+        memory_cell=0.3,
+        previous_action=True,
+        demo_episodes=150,
         demo_fraction=0.25,
         bc_pretrain_updates=3000,
-        teacher="frontier-simple",
-        dagger_rounds=2,
-        dagger_episodes=50,
+        teacher="frontier-smooth",
+        dagger_rounds=4,
+        dagger_episodes=100,
+        dagger_beta=0.5,
         bc_weight=0.5,
         actor_warmup_updates=5000,
         eval_every=10_000,

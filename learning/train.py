@@ -225,6 +225,7 @@ class Trainer:
         started = time.perf_counter() - self.progress.wall_s
         if self.demos is not None and not self.progress.demos_done:
             self.collect_demos(env)
+            self._evaluate(writer)  # the cloned policy's line (step 0) in metrics.jsonl
             self.save()
         bar = self._bar(None, "train", total=cfg.total_steps, initial=self.progress.step)
         next_checkpoint = _next_multiple(self.progress.step, cfg.checkpoint_every)

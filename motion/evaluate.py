@@ -97,13 +97,15 @@ def run_episode(
     """One full-body episode of SearchEnv's scenario ``seed`` with the replanner.
 
     ``imagine_with_copies``: a policy with memory (the frontier baseline) imagines with a copy of
-    itself, so imagined frames stay out of the memory of the policy that acts.
+    itself, so imagined frames stay out of the memory of the policy that acts. A learned policy
+    with a map always does (its ``fork`` is cheap and shares the weights).
     ``sidesteps``: whether plans may step sideways; None = what the character can do
     (``generator.holonomic``: fetch cannot)."""
     from egoseek.sim.agent import AbstractAgent, AgentConfig
 
     _, info = env.reset(seed=seed)
     policy.reset(info)
+    forks = bool(getattr(policy, "needs_state", False)) and hasattr(policy, "fork")
     base = env.agent_config or AgentConfig()
     radius = max(base.radius, generator.footprint_radius)  # plans free for the footprint too
     agent = AbstractAgent(env.scene.free_space, AgentConfig(**{**asdict(base), "radius": radius}))
@@ -114,7 +116,7 @@ def run_episode(
         generator,
         config,
         clearance=env.scene.free_space.clearance,
-        imagination=imagination_copies(policy) if imagine_with_copies else None,
+        imagination=imagination_copies(policy) if imagine_with_copies or forks else None,
     )
     replanner.reset(info["state"])
     steps, walked, success, queries = 0, 0.0, False, 0

@@ -138,6 +138,22 @@ def test_a_memory_policy_needs_odometry_and_its_fork_leaves_it_alone(tmp_path):
     assert twin.actor is policy.actor  # the fork shares the weights
 
 
+def test_a_memory_policy_repeats_itself_after_reset(tmp_path):
+    policy = memory_policy(tmp_path)
+    env = make_env(policy.config, seed=0)
+
+    def episode() -> np.ndarray:
+        obs, info = env.reset(seed=8)
+        policy.reset(info)
+        actions = []
+        for _ in range(6):
+            actions.append(policy.act(obs, deterministic=True, info=info))
+            obs, _, _, _, info = env.step(actions[-1])
+        return np.array(actions)
+
+    np.testing.assert_array_equal(episode(), episode())
+
+
 def test_the_cpu_recipe_trains_and_resumes_with_memory(tmp_path):
     cfg = small_memory_cpu()
     whole = Trainer(cfg, tmp_path / "whole", recipe="cpu", progress_bar=False)

@@ -118,7 +118,7 @@ def test_resume_needs_a_checkpoint_and_the_same_recipe(tmp_path):
 
 
 def tiny_policy_file(tmp_path, cfg=None):
-    cfg = cfg or small_cpu(hidden_layers=2)
+    cfg = cfg or small_cpu(hidden_layers=2, memory_size=0, previous_action=False)  # stateless
     payload = policy_payload(SacCurl(cfg, seed=0), recipe="cpu", steps=0, seed=0,
                              head_enabled=True, wall_s=0.0)  # fmt: skip
     path = tmp_path / "policy.pt"
@@ -204,8 +204,8 @@ def test_cli_eval_json_and_errors(tmp_path):
     assert summary["episodes"] == 2
     bad = run_cli("eval", "--policy", str(tmp_path / "nope.pt"), "--json")
     assert bad.returncode == 2 and "unknown policy" in bad.stderr and "Traceback" not in bad.stderr
-    bad = run_cli("train", "--recipe", "cpu", "--out", str(tmp_path / "r"), "--steps", "0")
-    assert bad.returncode == 2 and "--steps must be positive" in bad.stderr
+    bad = run_cli("train", "--recipe", "cpu", "--out", str(tmp_path / "r"), "--steps", "-1")
+    assert bad.returncode == 2 and "--steps must be 0 or more" in bad.stderr
 
 
 def test_dagger_rounds_label_the_students_steps_with_the_teacher(tmp_path):

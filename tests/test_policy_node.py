@@ -18,7 +18,16 @@ NODE = "egoseek.nodes.policy"
 @pytest.fixture
 def policy_file(tmp_path):
     cfg = cpu()
-    cfg = type(cfg)(**{**cfg.to_dict(), "hidden_dim": 16, "latent_dim": 8, "conv_filters": 4})
+    cfg = type(cfg)(
+        **{
+            **cfg.to_dict(),
+            "hidden_dim": 16,
+            "latent_dim": 8,
+            "conv_filters": 4,
+            "memory_size": 0,
+            "previous_action": False,
+        }
+    )  # stateless: one obs, one action
     payload = policy_payload(SacCurl(cfg, seed=0), recipe="cpu", steps=0, seed=0,
                              head_enabled=True, wall_s=0.0)  # fmt: skip
     path = tmp_path / "policy.pt"
