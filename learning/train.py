@@ -65,6 +65,7 @@ class Progress:
     step: int = 0
     episode: int = 0
     demos_done: bool = False
+    imitation_phases: int = 0  # cloning phases finished: demonstrations, then each DAgger round
     wall_s: float = 0.0
     successes: int = 0
     finished: int = 0
@@ -143,24 +144,31 @@ class Trainer:
 
     # -- phases ------------------------------------------------------------------------------
 
-    def collect_demos(self, env) -> None:
+    def collect_demos(self, env, checkpoint: bool = False, stop_after_phase: int | None = None):
         """Imitation of the frontier searcher: demonstrations, behaviour cloning, then DAgger
-        rounds (the student drives, the teacher labels), each followed by more cloning."""
+        rounds (the student drives, the teacher labels), each followed by more cloning. With
+        ``checkpoint``, a checkpoint after each phase (a resumed run skips the phases done);
+        ``stop_after_phase`` ends after that many phases (to test resumption)."""
         from .baselines import make_teacher
         from .policy import LearnedPolicy
 
-        cfg, teacher, episode = self.cfg, make_teacher(self.cfg.teacher), 0
-        for _ in self._bar(range(cfg.demo_episodes), "demonstrations"):
-            self._teach(env, teacher, None, 1.0, episode_seed(self.seed, episode, stream=1))
-            episode += 1
-        self._clone()
-        for round_ in range(1, cfg.dagger_rounds + 1):
-            student = LearnedPolicy(self._policy_payload(), device=str(self.agent.device))
-            beta = cfg.dagger_beta**round_
-            for _ in self._bar(range(cfg.dagger_episodes), f"DAgger round {round_}"):
+        cfg, teacher = self.cfg, make_teacher(self.cfg.teacher)
+        for phase in range(self.progress.imitation_phases, cfg.dagger_rounds + 1):
+            student, beta, count = None, 1.0, cfg.demo_episodes
+            first = 0 if phase == 0 else cfg.demo_episodes + (phase - 1) * cfg.dagger_episodes
+            if phase > 0:
+                student = LearnedPolicy(self._policy_payload(), device=str(self.agent.device))
+                beta, count = cfg.dagger_beta**phase, cfg.dagger_episodes
+            label = "demonstrations" if phase == 0 else f"DAgger round {phase}"
+            for episode in self._bar(range(first, first + count), label):
                 self._teach(env, teacher, student, beta, episode_seed(self.seed, episode, stream=1))
-                episode += 1
             self._clone()
+            self.progress.imitation_phases = phase + 1
+            self.progress.wall_s = time.perf_counter() - self._started
+            if checkpoint and phase < cfg.dagger_rounds:
+                self.save()
+            if stop_after_phase is not None and phase + 1 >= stop_after_phase:
+                return
         self.progress.demos_done = True
 
     def _teach(self, env, teacher, student, beta: float, seed: int) -> None:
@@ -214,17 +222,21 @@ class Trainer:
         online = self.replay.sample(self.rng, cfg.batch_size - n_demo)
         return concat_batches(online, self.demos.sample(self.rng, n_demo))
 
-    def run(self, stop_at_step: int | None = None) -> Progress:
-        """Train to ``total_steps``; ``stop_at_step`` ends early at the first checkpoint after it
-        (to test resumption)."""
+    def run(self, stop_at_step: int | None = None, stop_after_phase: int | None = None) -> Progress:
+        """Train to ``total_steps``; ``stop_at_step`` ends early at the first checkpoint after it,
+        ``stop_after_phase`` after that many imitation phases (both to test resumption)."""
         from torch.utils.tensorboard import SummaryWriter
 
         cfg = self.cfg
         env = make_env(cfg, self.seed, self.head_enabled, **self.env_overrides)
         writer = SummaryWriter(str(self.out / "tb"), purge_step=self.progress.step or None)
-        started = time.perf_counter() - self.progress.wall_s
+        started = self._started = time.perf_counter() - self.progress.wall_s
         if self.demos is not None and not self.progress.demos_done:
-            self.collect_demos(env)
+            self.collect_demos(env, checkpoint=True, stop_after_phase=stop_after_phase)
+            if not self.progress.demos_done:  # stopped early
+                writer.close()
+                env.close()
+                return self.progress
             self._evaluate(writer)  # the cloned policy's line (step 0) in metrics.jsonl
             self.save()
         bar = self._bar(None, "train", total=cfg.total_steps, initial=self.progress.step)

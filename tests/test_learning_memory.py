@@ -173,6 +173,22 @@ def test_the_cpu_recipe_trains_and_resumes_with_memory(tmp_path):
     np.testing.assert_array_equal(a["replay"]["arrays"]["memory"], b["replay"]["arrays"]["memory"])
 
 
+def test_a_run_interrupted_between_dagger_rounds_resumes_to_the_same_policy(tmp_path):
+    cfg = small_memory_cpu(dagger_rounds=2, total_steps=0)
+    whole = Trainer(cfg, tmp_path / "whole", recipe="cpu", progress_bar=False)
+    whole.run()
+    first = Trainer(cfg, tmp_path / "split", recipe="cpu", progress_bar=False)
+    first.run(stop_after_phase=2)  # "killed" after the first DAgger round's checkpoint
+    assert first.progress.imitation_phases == 2 and not first.progress.demos_done
+    resumed = train(cfg, tmp_path / "split", recipe="cpu", resume=True, progress_bar=False)
+    assert resumed.demos_done and resumed.imitation_phases == 3 and resumed.wall_s > 0
+    a = torch.load(tmp_path / "whole" / "policy.pt", weights_only=False)
+    b = torch.load(tmp_path / "split" / "policy.pt", weights_only=False)
+    for key, value in a["actor"].items():
+        assert torch.equal(value, b["actor"][key]), key
+    assert (tmp_path / "split" / "metrics.jsonl").read_text().count("\n") == 1  # step 0's line
+
+
 def test_replay_maps_equal_what_the_policy_builds(tmp_path):
     from egoseek.learning.baselines import make_teacher
 

@@ -128,5 +128,12 @@ def test_policy_node_serves_the_shipped_default(spawn_node, make_node):
     client = make_node("caller").client("policy/act", ActRequest, ActReply)
     assert client.wait_for_service(20.0)
     depth, mask = frames(3)
-    reply = client.call(ActRequest(depth=depth, mask_features=mask_features(mask)), timeout=10.0)
+    state = np.array([1.0, 2.0, 0.3, 1.65, -0.2, 0.1])  # odometry, for a policy with a map
+    req = ActRequest(depth=depth, mask_features=mask_features(mask), tilt=-0.2, pan=0.1,
+                     state=state, episode=1)  # fmt: skip
+    reply = client.call(req, timeout=10.0)
     assert reply.action.shape == (5,) and np.all(np.abs(reply.action) <= 1)
+    if load_policy("default").needs_state:  # the CPU recipe's policy keeps a map
+        with pytest.raises(Exception, match="odometry"):
+            client.call(ActRequest(depth=depth, mask_features=mask_features(mask)), timeout=10.0)
+        assert client.call(req, timeout=10.0).action.shape == (5,)  # and it keeps serving
