@@ -10,38 +10,43 @@ import numpy as np
 def _filled_replay(cfg, steps: int, seed: int):
     """A replay with ``steps`` random-action steps of the real SearchEnv at the recipe's size."""
     from .replay import FrameReplay
-    from .train import make_env, newest_frame
+    from .train import make_env, memory_builder, newest_frame
 
     env = make_env(cfg, seed, scene=[0])
-    replay = FrameReplay(steps + 200, cfg.frame_size, cfg.history)
+    replay = FrameReplay(steps + 200, cfg.frame_size, cfg.history, is_demo=True,
+                         memory_size=cfg.memory_size)  # fmt: skip
+    memory = memory_builder(cfg)
     rng = np.random.default_rng(seed)
-    obs, _ = env.reset(seed=seed)
-    replay.add_reset(newest_frame(obs, cfg), obs["mask"], obs["head"])
+    obs, info = env.reset(seed=seed)
+    replay.add_reset(newest_frame(obs, cfg), obs["mask"], obs["head"], memory(obs, info, None))
     for _ in range(steps):
         action = rng.uniform(-1, 1, 5).astype(np.float32)
-        obs, reward, terminated, truncated, _ = env.step(action)
-        replay.add_step(
-            action, reward, terminated, newest_frame(obs, cfg), obs["mask"], obs["head"]
-        )
+        obs, reward, terminated, truncated, info = env.step(action)
+        replay.add_step(action, reward, terminated, newest_frame(obs, cfg), obs["mask"],
+                        obs["head"], memory=memory(obs, info, action))  # fmt: skip
         if terminated or truncated:
-            obs, _ = env.reset()
-            replay.add_reset(newest_frame(obs, cfg), obs["mask"], obs["head"])
+            obs, info = env.reset()
+            memory = memory_builder(cfg)
+            replay.add_reset(newest_frame(obs, cfg), obs["mask"], obs["head"],
+                             memory(obs, info, None))  # fmt: skip
     env.close()
     return replay
 
 
-def time_updates(cfg, updates: int, device: str, seed: int = 0) -> float:
-    """Mean seconds of one full update (sampling and cropping included), after one warm-up."""
+def time_updates(cfg, updates: int, device: str, seed: int = 0, cloning: bool = False) -> float:
+    """Mean seconds of one full SAC+CURL update (or, with ``cloning``, one behaviour-cloning
+    update), sampling and cropping included, after one warm-up."""
     from .sac_curl import SacCurl
 
     replay = _filled_replay(cfg, max(200, cfg.batch_size * 2), seed)
     agent = SacCurl(cfg, device=device, seed=seed)
     rng = np.random.default_rng(seed)
-    agent.update(replay.sample(rng, cfg.batch_size), rng)
+    update = agent.update_bc if cloning else agent.update
+    update(replay.sample(rng, cfg.batch_size), rng)
     _sync(device)
     start = time.perf_counter()
     for _ in range(updates):
-        agent.update(replay.sample(rng, cfg.batch_size), rng)
+        update(replay.sample(rng, cfg.batch_size), rng)
     _sync(device)
     return (time.perf_counter() - start) / updates
 
@@ -56,12 +61,15 @@ def env_steps_per_s(cfg, steps: int, device: str, seed: int = 0) -> float:
     policy = LearnedPolicy(policy_payload(agent, recipe="cpu", steps=0, seed=seed, head_enabled=True,
                                           wall_s=0.0), device=device)  # fmt: skip
     env = make_env(cfg, seed, scene=[0])
-    obs, _ = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed)
+    policy.reset(info)
     start = time.perf_counter()
     for _ in range(steps):
-        obs, _, terminated, truncated, _ = env.step(policy.act(obs, deterministic=False))
+        action = policy.act(obs, deterministic=False, info=info)
+        obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
-            obs, _ = env.reset()
+            obs, info = env.reset()
+            policy.reset(info)
     elapsed = time.perf_counter() - start
     env.close()
     return steps / elapsed
@@ -78,7 +86,9 @@ def bench_train(
         torch.set_num_threads(threads)
     return {
         "paper_update_s": round(time_updates(paper(), updates, device), 4),
-        "cpu_update_s": round(time_updates(cpu(), updates, device), 4),
+        # the CPU recipe's update is behaviour cloning (SAC after it is optional: --steps)
+        "cpu_update_s": round(time_updates(cpu(), updates, device, cloning=True), 4),
+        "cpu_sac_update_s": round(time_updates(cpu(), updates, device), 4),
         "env_steps_per_s": round(env_steps_per_s(cpu(), env_steps, device), 1),
         "torch_threads": torch.get_num_threads(),
         "device": device,

@@ -176,7 +176,7 @@ class Trainer:
         teacher's action is executed with probability ``beta``, else the student's."""
         obs, info = env.reset(seed=seed)
         teacher.reset(info)
-        memory = self._memory()
+        memory = memory_builder(self.cfg)
         self.demos.add_reset(newest_frame(obs, self.cfg), obs["mask"], obs["head"],
                              memory=memory(obs, info, None))  # fmt: skip
         if student is not None:
@@ -194,21 +194,6 @@ class Trainer:
             self.demos.add_step(action, reward, terminated, newest_frame(obs, self.cfg), obs["mask"],
                                 obs["head"], expert=label, memory=memory(obs, info, action))  # fmt: skip
             done = terminated or truncated
-
-    def _memory(self):
-        """A per-episode memory for the replay, ``(obs, info, last action) -> (packed map,
-        vector)`` (None when the recipe has no memory)."""
-        if not self.cfg.memory_size:
-            return lambda obs, info, last_action: None
-        from .memory import EgoMemory
-
-        builder = EgoMemory(self.cfg.memory_size, self.cfg.memory_cell)
-
-        def observe(obs, info, last_action):
-            packed = builder.observe(obs["depth"][0], obs["mask"], info["state"], last_action)
-            return packed, builder.vector.copy()
-
-        return observe
 
     def _clone(self) -> None:
         for _ in self._bar(range(self.cfg.bc_pretrain_updates), "behaviour cloning"):
@@ -263,7 +248,7 @@ class Trainer:
         """One training episode (it ends early when ``total_steps`` is reached)."""
         cfg, p = self.cfg, self.progress
         obs, info = env.reset(seed=episode_seed(self.seed, p.episode))
-        memory = self._memory()
+        memory = memory_builder(self.cfg)
         packed = memory(obs, info, None)
         self.replay.add_reset(newest_frame(obs, cfg), obs["mask"], obs["head"], memory=packed)
         episode_return, done = 0.0, False
@@ -335,6 +320,22 @@ class Trainer:
         return tqdm(
             iterable, desc=desc, disable=not self.progress_bar, dynamic_ncols=True, **kwargs
         )
+
+
+def memory_builder(cfg: Config):
+    """A fresh per-episode memory for a replay: ``(obs, info, last action) -> (packed map,
+    vector)``, or ``-> None`` when the recipe has no memory."""
+    if not cfg.memory_size:
+        return lambda obs, info, last_action: None
+    from .memory import EgoMemory
+
+    builder = EgoMemory(cfg.memory_size, cfg.memory_cell)
+
+    def observe(obs, info, last_action):
+        packed = builder.observe(obs["depth"][0], obs["mask"], info["state"], last_action)
+        return packed, builder.vector.copy()
+
+    return observe
 
 
 def _next_multiple(step: int, every: int) -> int:

@@ -254,3 +254,19 @@ def test_streaming_odometry_comes_from_the_frames_camera_pose(tmp_path):
     expected = EgoMemory(policy.config.memory_size, policy.config.memory_cell)
     expected = expected.observe(depth, mask_features(mask), state)
     np.testing.assert_array_equal(policy.memory.egocentric(state), expected)
+
+
+def test_bench_train_reports_both_recipes_in_one_run():
+    import json
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-m", "egoseek", "bench", "train", "--json", "--updates", "1",
+         "--env-steps", "20", "--threads", "1"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    for key in ("paper_update_s", "cpu_update_s", "cpu_sac_update_s", "env_steps_per_s"):
+        assert result[key] > 0, key
