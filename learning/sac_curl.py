@@ -168,10 +168,11 @@ def cpu() -> Config:
     its previous action. Frames are rendered at the camera contract's 84x84 and pooled to 42x42
     (crop 38); the heads are 2 hidden layers of 256, the encoders 3 conv layers each, latent 128,
     batch 128.
-    It learns by DAgger from the ``frontier-smooth`` searcher: 150 demonstrations, behaviour
-    cloning, then 4 rounds of 100 episodes that the student drives more and more (the teacher's
-    action executed with probability 0.5, 0.25, 0.125, 0.0625), every step labelled by the
-    teacher, 3,000 cloning updates after each. SAC fine-tuning after it is off
+    It learns by DAgger from the ``frontier-simple`` searcher: 200 demonstrations, behaviour
+    cloning, then 3 rounds of 100 episodes that the student drives more and more (the teacher's
+    action executed with probability 0.5, 0.25, 0.125), every step labelled by the teacher,
+    2,500 cloning updates after each (run B of docs/learning.md; the ``frontier-smooth``
+    teacher with 4 rounds did worse). SAC fine-tuning after it is off
     (``total_steps=0``): in our runs it did not improve the cloned policy; ``--steps N`` turns
     it on (demonstrations mixed into each batch, a cloning term in the actor loss, the critic
     warmed up first). docs/learning.md has every run.
@@ -194,11 +195,11 @@ def cpu() -> Config:
         memory_size=64,
         memory_cell=0.3,
         previous_action=True,
-        demo_episodes=150,
+        demo_episodes=200,
         demo_fraction=0.25,
-        bc_pretrain_updates=3000,
-        teacher="frontier-smooth",
-        dagger_rounds=4,
+        bc_pretrain_updates=2500,
+        teacher="frontier-simple",
+        dagger_rounds=3,
         dagger_episodes=100,
         dagger_beta=0.5,
         bc_weight=0.5,
