@@ -90,6 +90,7 @@ class Trainer:
                                      memory_size=cfg.memory_size)  # fmt: skip
         self.rng = np.random.default_rng(seed)
         self.progress = Progress()
+        self._started = time.perf_counter()  # run() restarts it, less the wall time resumed
         self._eval_env = None
         self._stats: dict[str, float] = {}
 
