@@ -139,31 +139,18 @@ class LearnedPolicy:
         self.last_action = np.zeros(5, np.float32)
 
     def prepare(self, obs: dict, info: dict | None = None) -> dict[str, np.ndarray]:
-        """The network's observation: the cropped uint8 depth stack, mask features, head (and
-        the updated memory map and the last action, for recipes with them)."""
-        from .replay import center_crop
-
-        cfg = self.config
-        depth = preprocess_depth(obs["depth"], cfg.image_size, cfg.pool)
-        if depth.shape[0] != cfg.history:
-            raise PolicyError(f"depth history must have {cfg.history} frames, got {depth.shape[0]}")
-        prepared = {
-            "depth": center_crop(depth, cfg.crop_size),
-            "mask": np.asarray(obs["mask"], np.float32),
-            "head": np.asarray(obs["head"], np.float32),
-        }
+        """The network's observation (``network_obs``), the memory updated with this frame."""
+        memory = None
         if self.memory is not None:
             if info is None or "state" not in info:
                 raise PolicyError(
                     f"policy {self.source or '(in memory)'} keeps a map and needs odometry: pass "
                     "info={'state': [x, y, yaw, height, tilt, pan]} to act()"
                 )
-            prepared["memory"] = self.memory.observe(obs["depth"][0], obs["mask"], info["state"],
-                                                     self.last_action)  # fmt: skip
-            prepared["memory_vector"] = self.memory.vector.copy()
-        if cfg.previous_action:
-            prepared["prev_action"] = self.last_action
-        return prepared
+            packed = self.memory.observe(obs["depth"][0], obs["mask"], info["state"],
+                                         self.last_action)  # fmt: skip
+            memory = (packed, self.memory.vector.copy())
+        return network_obs(obs, self.config, memory, self.last_action)
 
     def act(self, obs: dict, deterministic: bool = True, info: dict | None = None) -> np.ndarray:
         import torch
@@ -178,6 +165,28 @@ class LearnedPolicy:
                 action = self.actor(o, self.generator)[1]
         self.last_action = action[0].cpu().numpy().astype(np.float32)
         return self.last_action.copy()
+
+
+def network_obs(obs: dict, cfg, memory: tuple[np.ndarray, np.ndarray] | None = None,
+                last_action: np.ndarray | None = None) -> dict[str, np.ndarray]:  # fmt: skip
+    """What the networks take for one env observation under recipe ``cfg``: the cropped uint8
+    depth stack, mask features, head, and (recipes with them) the packed map and its vector
+    (``memory``) and the last action."""
+    from .replay import center_crop
+
+    depth = preprocess_depth(obs["depth"], cfg.image_size, cfg.pool)
+    if depth.shape[0] != cfg.history:
+        raise PolicyError(f"depth history must have {cfg.history} frames, got {depth.shape[0]}")
+    prepared = {
+        "depth": center_crop(depth, cfg.crop_size),
+        "mask": np.asarray(obs["mask"], np.float32),
+        "head": np.asarray(obs["head"], np.float32),
+    }
+    if memory is not None:
+        prepared["memory"], prepared["memory_vector"] = memory
+    if cfg.previous_action:
+        prepared["prev_action"] = last_action
+    return prepared
 
 
 def policy_payload(

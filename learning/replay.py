@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .memory import VECTOR
+
 
 def to_uint8(depth: np.ndarray) -> np.ndarray:
     """Quantise depth in [0, 1] to uint8 (5 m / 255 = 2 cm steps)."""
@@ -63,7 +65,7 @@ class FrameReplay:
         self.mask = np.zeros((capacity, mask_dim), np.float32)
         self.head = np.zeros((capacity, 2), np.float32)
         self.memory = np.zeros((capacity, memory_size, memory_size), np.uint8)
-        self.memory_vector = np.zeros((capacity, 5 if memory_size else 0), np.float32)
+        self.memory_vector = np.zeros((capacity, len(VECTOR) if memory_size else 0), np.float32)
         self.action = np.zeros((capacity, 5), np.float32)
         self.expert = np.zeros((capacity, 5), np.float32)
         self.reward = np.zeros(capacity, np.float32)

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .policy import policy_payload, preprocess_depth
+from .policy import network_obs, policy_payload, preprocess_depth
 from .replay import FrameReplay, concat_batches
 from .sac_curl import Config, SacCurl
 
@@ -217,17 +217,16 @@ class Trainer:
         env = make_env(cfg, self.seed, self.head_enabled, **self.env_overrides)
         writer = SummaryWriter(str(self.out / "tb"), purge_step=self.progress.step or None)
         started = self._started = time.perf_counter() - self.progress.wall_s
-        if self.demos is not None and not self.progress.demos_done:
-            self.collect_demos(env, checkpoint=True, stop_after_phase=stop_after_phase)
-            if not self.progress.demos_done:  # stopped early
-                writer.close()
-                env.close()
-                return self.progress
-            self._evaluate(writer)  # the cloned policy's line (step 0) in metrics.jsonl
-            self.save()
-        bar = self._bar(None, "train", total=cfg.total_steps, initial=self.progress.step)
-        next_checkpoint = _next_multiple(self.progress.step, cfg.checkpoint_every)
+        bar = None
         try:
+            if self.demos is not None and not self.progress.demos_done:
+                self.collect_demos(env, checkpoint=True, stop_after_phase=stop_after_phase)
+                if not self.progress.demos_done:  # stopped between phases (a resumption test)
+                    return self.progress
+                self._evaluate(writer)  # the cloned policy's line (step 0) in metrics.jsonl
+                self.save()
+            bar = self._bar(None, "train", total=cfg.total_steps, initial=self.progress.step)
+            next_checkpoint = _next_multiple(self.progress.step, cfg.checkpoint_every)
             while self.progress.step < cfg.total_steps:
                 self._episode(env, writer, bar)
                 self.progress.wall_s = time.perf_counter() - started
@@ -237,7 +236,8 @@ class Trainer:
                     if stop_at_step is not None and self.progress.step >= stop_at_step:
                         break
         finally:
-            bar.close()
+            if bar is not None:
+                bar.close()
             writer.close()
             env.close()
             if self._eval_env is not None:
@@ -258,7 +258,7 @@ class Trainer:
             if p.step < cfg.learning_starts:
                 action = self.rng.uniform(-1, 1, 5).astype(np.float32)
             else:
-                action = self.agent.act(self._prepare(obs, packed, action), deterministic=False)
+                action = self.agent.act(network_obs(obs, cfg, packed, action), deterministic=False)
             obs, reward, terminated, truncated, info = env.step(action)
             packed = memory(obs, info, action)
             self.replay.add_step(action, reward, terminated, newest_frame(obs, cfg), obs["mask"],
@@ -282,19 +282,6 @@ class Trainer:
             writer.add_scalar("episode/return", episode_return, p.step)
             writer.add_scalar("episode/success", float(bool(info.get("success", False))), p.step)
             bar.set_postfix(ep=p.episode, success=f"{p.successes / max(1, p.finished):.2f}")
-
-    def _prepare(self, obs: dict, memory, last_action: np.ndarray) -> dict[str, np.ndarray]:
-        """The agent's observation (as ``LearnedPolicy.prepare`` builds it)."""
-        from .replay import center_crop
-
-        depth = preprocess_depth(obs["depth"], self.cfg.image_size, self.cfg.pool)
-        prepared = {"depth": center_crop(depth, self.cfg.crop_size), "mask": obs["mask"],
-                    "head": obs["head"]}  # fmt: skip
-        if memory is not None:
-            prepared["memory"], prepared["memory_vector"] = memory
-        if self.cfg.previous_action:
-            prepared["prev_action"] = last_action
-        return prepared
 
     def _evaluate(self, writer) -> None:
         """Deterministic evaluation on fixed scenarios (1.65 m, no-cabinets); one metrics line."""

@@ -105,7 +105,6 @@ def run_episode(
 
     _, info = env.reset(seed=seed)
     policy.reset(info)
-    forks = bool(getattr(policy, "needs_state", False)) and hasattr(policy, "fork")
     base = env.agent_config or AgentConfig()
     radius = max(base.radius, generator.footprint_radius)  # plans free for the footprint too
     agent = AbstractAgent(env.scene.free_space, AgentConfig(**{**asdict(base), "radius": radius}))
@@ -116,7 +115,9 @@ def run_episode(
         generator,
         config,
         clearance=env.scene.free_space.clearance,
-        imagination=imagination_copies(policy) if imagine_with_copies or forks else None,
+        imagination=imagination_copies(policy)
+        if imagine_with_copies or getattr(policy, "needs_state", False)
+        else None,
     )
     replanner.reset(info["state"])
     steps, walked, success, queries = 0, 0.0, False, 0

@@ -342,15 +342,7 @@ def _embreex_floor(cam):
 
     far = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
     far.apply_translation((1e4, 1e4, 1e4))
-    empty = DepthCamera(far, width=cam.width, height=cam.height, fov_deg=cam.fov_deg)
-    limit = empty._ray_limit
-
-    def run(poses) -> None:
-        for pose in poses:
-            origins, dirs = empty.world_rays(pose[None])
-            empty._scene.run(origins, dirs, dists=limit.copy(), query="DISTANCE")
-
-    return run
+    return _cast_only(DepthCamera(far, width=cam.width, height=cam.height, fov_deg=cam.fov_deg))
 
 
 def _cast_only(cam):
