@@ -140,6 +140,8 @@ class FrontierConfig:
     """Use every n-th pixel of each row and column for mapping."""
     sweep_tilt: float = -0.35
     """Head pitch while sweeping: down enough to see tables and counters from 1.65 m."""
+    sweep_steps: int = 7
+    """Head positions visited in the gaze sweep at each stop (from left to right)."""
     walk_pan: float = 0.9
     """Amplitude of the head's side-to-side scan while walking (0: look where the body goes)."""
     lateral: bool = True
@@ -240,6 +242,7 @@ class FrontierPolicy:
         self.visited_goals: list[np.ndarray] = []
         self.collisions = 0
         self.last_move = np.zeros(2)  # the last commanded translation, world frame
+        self.scan_direction = 1.0  # the walking head scan's pan direction (+1: to the left)
 
     # -- perception --------------------------------------------------------------------------
 
@@ -256,9 +259,12 @@ class FrontierPolicy:
         also unknown cells inside the seen area's bounding box, at ``unknown_cost``; else inf."""
         grid = self.map.grid()
         blocked = grid == OccupancyMap.OBSTACLE
-        radius_cells = (self.cfg.body_radius + self.cfg.inflate) / self.cfg.cell
-        clear = ndimage.distance_transform_edt(~blocked) > radius_cells
-        cost = np.where((grid == OccupancyMap.FREE) & clear, 1.0, np.inf)
+        clearance = ndimage.distance_transform_edt(~blocked) * self.cfg.cell
+        clear = clearance > self.cfg.body_radius
+        # closer than body_radius + inflate is allowed but dear: a body that touched an obstacle
+        # stands inside that margin, and a hard one would leave it no way out
+        margin = clearance <= self.cfg.body_radius + self.cfg.inflate
+        cost = np.where((grid == OccupancyMap.FREE) & clear, 1.0 + 4.0 * margin, np.inf)
         if unknown_ok:
             rows, cols = np.nonzero(grid != OccupancyMap.UNKNOWN)
             box = np.zeros_like(clear)
@@ -343,17 +349,30 @@ class FrontierPolicy:
         if reached or self.goal is None or not self.path or self.steps % self.cfg.replan_every == 0:
             if reached:
                 self.visited_goals.append(self.goal)
-                self.sweep = list(np.linspace(PAN_LIMITS[0], PAN_LIMITS[1], 7)[::-1])
+                self.sweep = list(
+                    np.linspace(PAN_LIMITS[0], PAN_LIMITS[1], self.cfg.sweep_steps)[::-1]
+                )
                 self.goal = None
                 return self._explore(state)
             self.path = self._plan(state, None)
             self.goal = self.path[-1] if self.path else None
         if not self.path:  # nothing left to explore from here: turn on the spot and look
             return self._command(state, move=None, tilt=self.cfg.sweep_tilt, pan=0.0, turn=1.0)
-        scan = self.cfg.walk_pan * math.sin(self.steps * 0.6)
         return self._command(
-            state, move=self._next_waypoint(state), tilt=self.cfg.sweep_tilt, pan=scan
+            state, move=self._next_waypoint(state), tilt=self.cfg.sweep_tilt, pan=self._scan(state)
         )
+
+    def _scan(self, state: np.ndarray) -> float:
+        """The head's pan goal while walking: side to side at full speed between +-walk_pan,
+        turning back at the ends. It depends only on the pan and the last pan direction (what
+        the previous action shows), so a policy can learn it, unlike a clock."""
+        if self.cfg.walk_pan <= 0:
+            return 0.0
+        goal = state[5] + self.scan_direction * MAX_STEP[4]
+        if abs(goal) >= self.cfg.walk_pan:
+            self.scan_direction = -self.scan_direction
+            goal = math.copysign(self.cfg.walk_pan, goal)
+        return float(goal)
 
     def _approach(self, obs: dict, state: np.ndarray) -> np.ndarray:
         """Walk towards the estimated target and keep the head on it."""

@@ -9,12 +9,13 @@ import numpy as np
 
 def _filled_replay(cfg, steps: int, seed: int):
     """A replay with ``steps`` random-action steps of the real SearchEnv at the recipe's size."""
+    from .memory import vector_width
     from .replay import FrameReplay
     from .train import make_env, memory_builder, newest_frame
 
     env = make_env(cfg, seed, scene=[0])
     replay = FrameReplay(steps + 200, cfg.frame_size, cfg.history, is_demo=True,
-                         memory_size=cfg.memory_size)  # fmt: skip
+                         memory_size=cfg.memory_size, memory_vector_dim=vector_width(cfg))  # fmt: skip
     memory = memory_builder(cfg)
     rng = np.random.default_rng(seed)
     obs, info = env.reset(seed=seed)

@@ -20,12 +20,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy import ndimage
 
 from .baselines import (
     MAX_STEP,
     FrontierConfig,
     OccupancyMap,
     depth_points,
+    grid_distances,
     locate_target,
     target_visible,
 )
@@ -38,19 +40,42 @@ VECTOR = ("target_known", "target_forward", "target_left", "target_up", "blocked
 """``EgoMemory.vector``: 1 once the target was located; its last estimate in the body frame
 (metres / 5, height above the camera / 2); 1 when the last move was blocked."""
 
+PLANNER = ("path_forward", "path_left", "path_length", "path_found")
+"""With ``planner=True`` appended to ``vector``: where the shortest path over this map leads.
+Its goal is the target's last estimate once located, before that the best frontier (seen floor
+next to unknown space, away from cells the body stood on, unknown space nearby counting as a
+bonus: the ``frontier`` searcher's rule). The body-frame unit direction of the path's point
+``PATH_LOOKAHEAD`` cells ahead, the path's length in metres / 10, and 1 when a path exists. A
+reactive network cannot plan around a counter between it and a target it sees; this tells it
+which way round is open (docs/learning.md, run P)."""
+
+PATH_LOOKAHEAD = 2
+"""Cells along the path to the point whose direction ``PLANNER`` gives (0.6 m at 0.3 m cells)."""
+
 
 class EgoMemory:
     """A world grid of ``cell`` metres around the episode's start; ``observe`` returns the
     ``size x size`` egocentric view of it."""
 
-    def __init__(self, size: int = 48, cell: float = 0.2, extent: float = 30.0):
-        self.size, self.cell = int(size), float(cell)
+    def __init__(self, size: int = 48, cell: float = 0.2, extent: float = 30.0,
+                 planner: bool = False):  # fmt: skip
+        self.size, self.cell, self.planner = int(size), float(cell), bool(planner)
         self.grid_cfg = FrontierConfig(cell=cell, extent=extent)
         # body-frame offsets of the egocentric cells: row 0 is furthest ahead, the agent's own
         # position is sampled by cell (size // 2, size // 2)
         offsets = (self.size // 2 - np.arange(self.size)) * self.cell
         self._forward, self._left = np.meshgrid(offsets, offsets, indexing="ij")
         self.reset()
+
+    @classmethod
+    def for_config(cls, cfg) -> EgoMemory:
+        """The memory a recipe (``sac_curl.Config``) uses."""
+        return cls(cfg.memory_size, cfg.memory_cell, planner=cfg.memory_planner)
+
+    @property
+    def width(self) -> int:
+        """Length of ``vector``."""
+        return len(VECTOR) + (len(PLANNER) if self.planner else 0)
 
     def reset(self) -> None:
         """Forget everything (a new episode)."""
@@ -59,7 +84,7 @@ class EgoMemory:
         self.target: np.ndarray | None = None
         self.target_xyz: np.ndarray | None = None
         self.last_state: np.ndarray | None = None
-        self.vector = np.zeros(len(VECTOR), np.float32)
+        self.vector = np.zeros(self.width, np.float32)
 
     def observe(self, depth: np.ndarray, mask: np.ndarray, state: np.ndarray,
                 last_action: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
@@ -86,6 +111,8 @@ class EgoMemory:
         blocked = self._blocked(state, last_action)
         self.last_state = state.copy()
         self.vector = self._vector(state, blocked)
+        if self.planner:
+            self.vector = np.concatenate([self.vector, self._path_hint(state)])
         return self.egocentric(state)
 
     def _blocked(self, state: np.ndarray, last_action: np.ndarray | None) -> bool:
@@ -105,6 +132,7 @@ class EgoMemory:
         return True
 
     def _vector(self, state: np.ndarray, blocked: bool) -> np.ndarray:
+        """The ``VECTOR`` entries."""
         vector = np.zeros(len(VECTOR), np.float32)
         vector[4] = float(blocked)
         if self.target_xyz is not None:
@@ -114,6 +142,22 @@ class EgoMemory:
                           (-s * offset[0] + c * offset[1]) / 5.0,
                           (self.target_xyz[2] - state[3]) / 2.0)  # fmt: skip
         return vector
+
+    def _path_hint(self, state: np.ndarray) -> np.ndarray:
+        """The ``PLANNER`` entries for the body at ``state``."""
+        target = None if self.target_xyz is None else self.map.cells(self.target_xyz[:2])
+        path = shortest_path(self.map.grid(), self.visited, self.map.cells(state[:2]), target,
+                             self.cell)  # fmt: skip
+        if len(path) == 0:
+            return np.zeros(len(PLANNER), np.float32)
+        if len(path) == 1:  # standing on the goal cell: the target's own entries say the rest
+            return np.array([0.0, 0.0, 0.0, 1.0], np.float32)
+        length = float(np.hypot(*np.diff(path, axis=0).T).sum()) * self.cell
+        offset = self.map.centre(*path[min(PATH_LOOKAHEAD, len(path) - 1)]) - state[:2]
+        c, s = math.cos(state[2]), math.sin(state[2])
+        forward, left = c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1]
+        norm = max(math.hypot(forward, left), 1e-6)
+        return np.array([forward / norm, left / norm, min(length / 10.0, 1.0), 1.0], np.float32)
 
     def egocentric(self, state: np.ndarray) -> np.ndarray:
         """The packed map around ``state``, forward up (nearest cell; off the grid: nothing)."""
@@ -134,6 +178,58 @@ class EgoMemory:
         for bit, layer in enumerate(layers):
             packed |= (layer & inside).astype(np.uint8) << bit
         return packed
+
+
+def shortest_path(grid: np.ndarray, visited: np.ndarray, start: tuple[int, int],
+                  target: tuple[int, int] | None, cell: float) -> np.ndarray:  # fmt: skip
+    """Cells ``[N, 2]`` (row, col) from ``start`` to the goal over an ``OccupancyMap.grid()``
+    with ``cell`` metres per cell; empty when there is no goal or no way there.
+
+    The goal is the reachable cell nearest ``target`` (the path may cross unknown space inside
+    the seen area's bounding box, at a higher cost); without a target, the best frontier: a
+    seen cell next to unknown space, at least 0.9 m away by path, not next to a ``visited``
+    cell, near by path and rich in unknown space around it (2.5 m of detour for a frontier all
+    unknown). Obstacles are impassable; cells touching one are passable but dear (at 0.3 m a
+    cell, an inflated clearance would close doorways)."""
+    obstacle = grid == OccupancyMap.OBSTACLE
+    unknown = grid == OccupancyMap.UNKNOWN
+    rows, cols = np.nonzero(~unknown)
+    if rows.size == 0:
+        return np.zeros((0, 2), int)
+    cost = np.where(obstacle, np.inf, 1.0) + 4.0 * ndimage.binary_dilation(obstacle)
+    if target is not None:
+        box = np.zeros_like(unknown)
+        box[rows.min() : rows.max() + 1, cols.min() : cols.max() + 1] = True
+        cost[unknown & ~box] = np.inf
+        cost[unknown & box & ~obstacle] += 2.0
+    else:
+        cost[unknown] = np.inf
+    cost[start] = 1.0
+    dist, pred = grid_distances(cost, start)
+    if target is not None:
+        reachable = np.argwhere(np.isfinite(dist))
+        score = ((reachable - np.asarray(target)) ** 2).sum(1) + 0.1 * dist[tuple(reachable.T)]
+        goal = tuple(reachable[int(np.argmin(score))])
+    else:
+        frontier = ndimage.binary_dilation(unknown) & np.isfinite(dist) & ~unknown
+        frontier &= ~ndimage.binary_dilation(visited) & (dist * cell >= 0.9)
+        if not frontier.any():
+            return np.zeros((0, 2), int)
+        gain = ndimage.uniform_filter(unknown.astype(np.float32), size=3)
+        score = np.where(frontier, dist * cell - 2.5 * gain, np.inf)
+        goal = np.unravel_index(np.argmin(score), score.shape)
+    n_cols, node, path = dist.shape[1], int(goal[0]) * dist.shape[1] + int(goal[1]), []
+    while node >= 0:
+        path.append(divmod(node, n_cols))
+        node = int(pred[node])
+    return np.array(path[::-1], int)
+
+
+def vector_width(cfg) -> int:
+    """Length of the memory's vector under recipe ``cfg`` (0 without a memory)."""
+    if not cfg.memory_size:
+        return 0
+    return len(VECTOR) + (len(PLANNER) if cfg.memory_planner else 0)
 
 
 def unpack(packed: np.ndarray) -> np.ndarray:

@@ -90,7 +90,7 @@ class LearnedPolicy:
         if self.config.memory_size:
             from .memory import EgoMemory
 
-            self.memory = EgoMemory(self.config.memory_size, self.config.memory_cell)
+            self.memory = EgoMemory.for_config(self.config)
         self.last_action = np.zeros(5, np.float32)  # what was executed last (the trainer sets it)
 
     @property

@@ -43,7 +43,7 @@ class Batch:
     demo: np.ndarray  # True for demonstration transitions
     memory: np.ndarray  # packed egocentric maps [B, M, M] (M = 0 without memory)
     next_memory: np.ndarray
-    memory_vector: np.ndarray  # memory.VECTOR per observation [B, 5] (width 0 without memory)
+    memory_vector: np.ndarray  # the memory's vector [B, W] (memory.vector_width; 0 without)
     next_memory_vector: np.ndarray
     prev_action: np.ndarray  # the action before this observation (zeros at an episode's start)
 
@@ -57,7 +57,8 @@ class FrameReplay:
     """
 
     def __init__(self, capacity: int, frame_size: int, history: int, mask_dim: int = 29,
-                 is_demo: bool = False, memory_size: int = 0):  # fmt: skip
+                 is_demo: bool = False, memory_size: int = 0,
+                 memory_vector_dim: int = len(VECTOR)):  # fmt: skip
         self.capacity = int(capacity)
         self.history = int(history)
         self.is_demo = bool(is_demo)
@@ -65,7 +66,9 @@ class FrameReplay:
         self.mask = np.zeros((capacity, mask_dim), np.float32)
         self.head = np.zeros((capacity, 2), np.float32)
         self.memory = np.zeros((capacity, memory_size, memory_size), np.uint8)
-        self.memory_vector = np.zeros((capacity, len(VECTOR) if memory_size else 0), np.float32)
+        self.memory_vector = np.zeros(
+            (capacity, memory_vector_dim if memory_size else 0), np.float32
+        )
         self.action = np.zeros((capacity, 5), np.float32)
         self.expert = np.zeros((capacity, 5), np.float32)
         self.reward = np.zeros(capacity, np.float32)

@@ -101,6 +101,9 @@ class Config:
     depth frames and odometry showed); 0 = no memory, the paper's 5-frame policy."""
     memory_cell: float = 0.3
     """Cell size of that map in metres (64 cells of 0.3 m reach 9.6 m each way: a whole home)."""
+    memory_planner: bool = False
+    """Append ``memory.PLANNER`` to the memory's vector: the direction of the shortest path over
+    the map to the target once seen, to the best frontier before."""
     previous_action: bool = False
     """Append the previous action (zeros at an episode's first step) to the features."""
     demo_episodes: int = 0
@@ -194,6 +197,7 @@ def cpu() -> Config:
         curl_weight=1.0,
         memory_size=64,
         memory_cell=0.3,
+        memory_planner=True,
         previous_action=True,
         demo_episodes=200,
         demo_fraction=0.25,
@@ -229,9 +233,9 @@ def mlp(in_dim: int, hidden_dim: int, out_dim: int, layers: int) -> nn.Sequentia
 def feature_dim(cfg: Config) -> int:
     """Width of ``features``: the latent, the mask features, the head (the memory's vector, the
     last action)."""
-    from .memory import VECTOR
+    from .memory import vector_width
 
-    memory = len(VECTOR) if cfg.memory_size else 0
+    memory = vector_width(cfg)
     return (
         cfg.latent_dim + MASK_DIM + HEAD_DIM + memory + (ACTION_DIM if cfg.previous_action else 0)
     )

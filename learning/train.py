@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .memory import vector_width
 from .policy import network_obs, policy_payload, preprocess_depth
 from .replay import FrameReplay, concat_batches
 from .sac_curl import Config, SacCurl
@@ -81,13 +82,13 @@ class Trainer:
         self.head_enabled, self.progress_bar = head_enabled, progress_bar
         self.env_overrides = env_overrides or {}
         self.agent = SacCurl(cfg, device=device, seed=seed)
-        self.replay = FrameReplay(cfg.buffer_size, cfg.frame_size, cfg.history,
-                                  memory_size=cfg.memory_size)  # fmt: skip
+        memory = {"memory_size": cfg.memory_size, "memory_vector_dim": vector_width(cfg)}
+        self.replay = FrameReplay(cfg.buffer_size, cfg.frame_size, cfg.history, **memory)
         self.demos = None
         if cfg.demo_episodes > 0:
             episodes = cfg.demo_episodes + cfg.dagger_rounds * cfg.dagger_episodes  # 101 slots each
             self.demos = FrameReplay(episodes * 101, cfg.frame_size, cfg.history, is_demo=True,
-                                     memory_size=cfg.memory_size)  # fmt: skip
+                                     **memory)  # fmt: skip
         self.rng = np.random.default_rng(seed)
         self.progress = Progress()
         self._started = time.perf_counter()  # run() restarts it, less the wall time resumed
@@ -317,7 +318,7 @@ def memory_builder(cfg: Config):
         return lambda obs, info, last_action: None
     from .memory import EgoMemory
 
-    builder = EgoMemory(cfg.memory_size, cfg.memory_cell)
+    builder = EgoMemory.for_config(cfg)
 
     def observe(obs, info, last_action):
         packed = builder.observe(obs["depth"][0], obs["mask"], info["state"], last_action)

@@ -9,7 +9,17 @@ import numpy as np
 import pytest
 import torch
 
-from egoseek.learning.memory import LAYERS, EgoMemory, state_from_camera_pose, unpack
+from egoseek.learning.baselines import OccupancyMap
+from egoseek.learning.memory import (
+    LAYERS,
+    PLANNER,
+    VECTOR,
+    EgoMemory,
+    shortest_path,
+    state_from_camera_pose,
+    unpack,
+    vector_width,
+)
 from egoseek.learning.policy import LearnedPolicy, PolicyError, policy_payload
 from egoseek.learning.sac_curl import SacCurl, cpu
 from egoseek.learning.serving import PolicyServer
@@ -111,6 +121,66 @@ def test_a_blocked_move_sets_the_flag_and_marks_an_obstacle():
     assert memory.vector[4] == 0.0
 
 
+def walled_room() -> np.ndarray:
+    """20 x 20 cells, all seen floor, a wall across row 10 with a gap at columns 2-3."""
+    grid = np.full((20, 20), OccupancyMap.FREE, np.int8)
+    grid[10, :] = OccupancyMap.OBSTACLE
+    grid[10, 2:4] = OccupancyMap.FREE
+    return grid
+
+
+def test_the_path_to_a_target_goes_round_a_wall_through_its_gap():
+    grid, visited = walled_room(), np.zeros((20, 20), bool)
+    path = shortest_path(grid, visited, start=(5, 15), target=(15, 15), cell=0.3)
+    assert tuple(path[0]) == (5, 15) and tuple(path[-1]) == (15, 15)
+    assert any(tuple(c) in ((10, 2), (10, 3)) for c in path)  # through the gap
+    assert all(grid[tuple(c)] != OccupancyMap.OBSTACLE for c in path)
+    assert (np.abs(np.diff(path, axis=0)) <= 1).all()  # 8-connected steps
+    # a target inside an obstacle: the path ends at the nearest reachable cell beside it
+    grid[15, 15] = OccupancyMap.OBSTACLE
+    end = shortest_path(grid, visited, (5, 15), (15, 15), 0.3)[-1]
+    assert max(abs(end[0] - 15), abs(end[1] - 15)) == 1
+    # walled off completely: no way through, the nearest reachable cell is on this side
+    grid[10, 2:4] = OccupancyMap.OBSTACLE
+    assert shortest_path(grid, visited, (5, 15), (15, 15), 0.3)[-1][0] < 10
+
+
+def test_without_a_target_the_path_leads_to_a_frontier_not_yet_visited():
+    grid, visited = walled_room(), np.zeros((20, 20), bool)
+    assert len(shortest_path(grid, visited, (5, 15), None, 0.3)) == 0  # all seen: nothing left
+    grid[:, 17:] = OccupancyMap.UNKNOWN  # the right of the room unseen
+    path = shortest_path(grid, visited, (5, 5), None, 0.3)
+    goal = tuple(path[-1])
+    assert grid[goal] == OccupancyMap.FREE and goal[1] == 16  # seen floor next to the unknown
+    visited[max(0, goal[0] - 1) : goal[0] + 2, 15:17] = True  # stood there: go elsewhere
+    other = tuple(shortest_path(grid, visited, (5, 5), None, 0.3)[-1])
+    assert other != goal and other[1] == 16 and abs(other[0] - goal[0]) >= 2
+    assert len(shortest_path(np.zeros((5, 5), np.int8), visited[:5, :5], (2, 2), None, 0.3)) == 0
+
+
+def test_the_planner_entries_point_along_the_path_in_the_body_frame():
+    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, head_height=1.65,
+                   height_noise=0.0, placement="no-cabinets")  # fmt: skip
+    obs, info = env.reset(seed=1)
+    plain, planned = EgoMemory(size=32, cell=0.3), EgoMemory(size=32, cell=0.3, planner=True)
+    plain.observe(obs["depth"][0], obs["mask"], info["state"])
+    planned.observe(obs["depth"][0], obs["mask"], info["state"])
+    assert plain.vector.shape == (len(VECTOR),) and planned.width == len(VECTOR) + len(PLANNER)
+    np.testing.assert_array_equal(planned.vector[: len(VECTOR)], plain.vector)
+    forward, left, length, found = planned.vector[len(VECTOR) :]
+    # the first frame shows floor ahead and unknown beyond it: a frontier ahead, in view
+    assert found == 1.0 and 0 < length <= 1 and forward > 0.3
+    assert np.hypot(forward, left) == pytest.approx(1.0, abs=1e-5)
+    # the same world path seen from a body turned by 90 degrees to the left: it lies to the right
+    turned = info["state"].copy()
+    turned[2] += np.pi / 2
+    hint = planned._path_hint(turned)
+    assert hint[1] == pytest.approx(-forward, abs=0.35) and hint[3] == 1.0
+    assert vector_width(small_memory_cpu()) == planned.width
+    assert vector_width(small_memory_cpu(memory_planner=False)) == len(VECTOR)
+    assert vector_width(small_memory_cpu(memory_size=0)) == 0
+
+
 def memory_policy(tmp_path) -> LearnedPolicy:
     payload = policy_payload(SacCurl(small_memory_cpu(), seed=0), recipe="cpu", steps=0, seed=0,
                              head_enabled=True, wall_s=0.0)  # fmt: skip
@@ -200,7 +270,7 @@ def test_replay_maps_equal_what_the_policy_builds(tmp_path):
     n = trainer.demos.written
     # the same episode again, the stored actions replayed: a fresh memory builds the same maps
     obs, info = env.reset(seed=5)
-    memory = EgoMemory(cfg.memory_size, cfg.memory_cell)
+    memory = EgoMemory.for_config(cfg)
     for i in range(n):
         last = trainer.demos.action[i - 1] if i else None
         packed = memory.observe(obs["depth"][0], obs["mask"], info["state"], last)
@@ -251,7 +321,7 @@ def test_streaming_odometry_comes_from_the_frames_camera_pose(tmp_path):
     msg = DepthImage(stamp=0.0, depth=depth, mask=mask, camera_pose=camera_pose_from_state(state),
                      tilt=float(state[4]), pan=float(state[5]), episode=3)  # fmt: skip
     server.on_depth(msg)
-    expected = EgoMemory(policy.config.memory_size, policy.config.memory_cell)
+    expected = EgoMemory.for_config(policy.config)
     expected = expected.observe(depth, mask_features(mask), state)
     np.testing.assert_array_equal(policy.memory.egocentric(state), expected)
 
