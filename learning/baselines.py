@@ -194,6 +194,17 @@ class OccupancyMap:
         r, c = self.cells(points[blocking, :2])
         np.add.at(self.obstacle_hits, (r, c), 1)
 
+    def clear_footprint(self, xy: np.ndarray, radius: float) -> None:
+        """No obstacle within ``radius`` of where the body stands: it is there, so whatever was
+        mapped there (a blocked move marked in the wrong direction, a stray depth point) is not."""
+        r, c = self.cells(xy)
+        k = int(radius / self.cfg.cell)
+        rows, cols = np.ogrid[-k : k + 1, -k : k + 1]
+        disk = (rows**2 + cols**2) * self.cfg.cell**2 <= radius**2
+        r0, c0 = max(0, r - k), max(0, c - k)
+        window = self.obstacle_hits[r0 : r + k + 1, c0 : c + k + 1]
+        window[disk[r0 - (r - k) :, c0 - (c - k) :][: window.shape[0], : window.shape[1]]] = 0
+
     def grid(self) -> np.ndarray:
         grid = np.full((self.n, self.n), self.UNKNOWN, np.int8)
         grid[self.free_hits > 0] = self.FREE
@@ -325,6 +336,7 @@ class FrontierPolicy:
             self.map = OccupancyMap(self.cfg, state[:2])
         camera, points, hit = self._camera_points(np.asarray(obs["depth"][0]), state)
         self.map.integrate(camera, points, hit)
+        self.map.clear_footprint(state[:2], 0.8 * self.cfg.body_radius)
         self.steps += 1
         collisions = int(info.get("collisions", 0))
         if collisions > self.collisions:  # the last move was blocked: map what stopped it
@@ -437,8 +449,9 @@ class FrontierPolicy:
         return np.clip(action, -1.0, 1.0).astype(np.float32)
 
 
-def make_teacher(name: str) -> FrontierPolicy:
-    """The searcher the CPU recipe imitates (``Config.teacher``)."""
+def make_teacher(name: str, cfg=None):
+    """The searcher the CPU recipe imitates (``Config.teacher``); ``planner`` keeps the memory
+    of recipe ``cfg`` (default: ``cpu()``'s)."""
     if name == "frontier":
         return FrontierPolicy()
     if name == "frontier-simple":
@@ -447,8 +460,15 @@ def make_teacher(name: str) -> FrontierPolicy:
         return FrontierPolicy(
             FrontierConfig(walk_pan=0.0, lateral=False, smooth=True, replan_every=1)
         )
+    if name == "planner":  # acts from the student's own memory (planner_teacher.py)
+        from .planner_teacher import PlannerTeacher, PlannerTeacherConfig
+
+        if cfg is None or not cfg.memory_size:
+            return PlannerTeacher()
+        return PlannerTeacher(PlannerTeacherConfig(cfg.memory_size, cfg.memory_cell))
     raise ValueError(
-        f"unknown teacher {name!r}: use 'frontier', 'frontier-simple' or 'frontier-smooth'"
+        f"unknown teacher {name!r}: use 'frontier', 'frontier-simple', 'frontier-smooth' or "
+        "'planner'"
     )
 
 

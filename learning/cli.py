@@ -83,7 +83,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     ev.add_argument(
         "--policy",
         default="default",
-        help="default | PATH | random | noisy | frontier | frontier-simple | frontier-smooth",
+        help="default | PATH | random | noisy | frontier | frontier-simple | frontier-smooth | planner",
     )
     ev.add_argument("--episodes", type=int, default=100, help="scenarios per cell (100)")
     ev.add_argument("--head-height", type=float, default=1.65, help="camera height in m (1.65)")
@@ -186,7 +186,7 @@ def _table1(args: argparse.Namespace) -> int:
     else:
         print("egoseek eval: --policy is not a trained policy, the noisy row is left out",
               file=sys.stderr)  # fmt: skip
-    for name in ("frontier", "random"):
+    for name in ("frontier", "planner", "random"):  # planner: the CPU recipe's teacher
         if name != args.policy:
             rows[name] = load_policy(name, seed=args.seed)
     report = run_table1(rows, args.out, episodes=args.episodes, seed=args.seed, homes=args.homes,

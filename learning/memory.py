@@ -41,16 +41,19 @@ VECTOR = ("target_known", "target_forward", "target_left", "target_up", "blocked
 (metres / 5, height above the camera / 2); 1 when the last move was blocked."""
 
 PLANNER = ("path_forward", "path_left", "path_length", "path_found")
-"""With ``planner=True`` appended to ``vector``: where the shortest path over this map leads.
-Its goal is the target's last estimate once located, before that the best frontier (seen floor
-next to unknown space, away from cells the body stood on, unknown space nearby counting as a
-bonus: the ``frontier`` searcher's rule). The body-frame unit direction of the path's point
-``PATH_LOOKAHEAD`` cells ahead, the path's length in metres / 10, and 1 when a path exists. A
-reactive network cannot plan around a counter between it and a target it sees; this tells it
-which way round is open (docs/learning.md, run P)."""
+"""With ``planner=True`` appended to ``vector``: where the shortest path over the agent's own map
+leads (``shortest_path`` on a ``PLAN_CELL`` grid of the same frames). Its goal is the target's
+last estimate once located, before that the best frontier. The body-frame unit direction of the
+path's point ``PATH_LOOKAHEAD`` metres ahead, the path's length in metres / 10, and 1 when a path
+exists. A reactive network cannot plan around a counter between it and a target it sees; this
+tells it which way round is open (docs/learning.md, *Imitation with a planner*)."""
 
-PATH_LOOKAHEAD = 2
-"""Cells along the path to the point whose direction ``PLANNER`` gives (0.6 m at 0.3 m cells)."""
+PATH_LOOKAHEAD = 0.2
+"""Metres along the path to the point whose direction ``PLANNER`` gives."""
+
+PLAN_CELL = 0.1
+"""Cell of the planning grid: fine enough for doorways and the body's clearance (0.3 m cells
+are not: their paths graze furniture)."""
 
 
 class EgoMemory:
@@ -61,6 +64,7 @@ class EgoMemory:
                  planner: bool = False):  # fmt: skip
         self.size, self.cell, self.planner = int(size), float(cell), bool(planner)
         self.grid_cfg = FrontierConfig(cell=cell, extent=extent)
+        self.plan_cfg = FrontierConfig(cell=PLAN_CELL, extent=extent)
         # body-frame offsets of the egocentric cells: row 0 is furthest ahead, the agent's own
         # position is sampled by cell (size // 2, size // 2)
         offsets = (self.size // 2 - np.arange(self.size)) * self.cell
@@ -81,6 +85,8 @@ class EgoMemory:
         """Forget everything (a new episode)."""
         self.map: OccupancyMap | None = None
         self.visited: np.ndarray | None = None
+        self.plan_map: OccupancyMap | None = None  # the planner's finer grid of the same frames
+        self.plan_visited: np.ndarray | None = None
         self.target: np.ndarray | None = None
         self.target_xyz: np.ndarray | None = None
         self.last_state: np.ndarray | None = None
@@ -100,15 +106,24 @@ class EgoMemory:
             self.map = OccupancyMap(self.grid_cfg, state[:2])
             self.visited = np.zeros((self.map.n, self.map.n), bool)
             self.target = np.zeros((self.map.n, self.map.n), bool)
+            if self.planner:
+                self.plan_map = OccupancyMap(self.plan_cfg, state[:2])
+                self.plan_visited = np.zeros((self.plan_map.n, self.plan_map.n), bool)
         camera, points, hit = depth_points(depth, state, stride=3)
         self.map.integrate(camera, points, hit)
         self.visited[self.map.cells(state[:2])] = True
+        if self.planner:
+            self.plan_map.integrate(camera, points, hit)
+            self.plan_visited[self.plan_map.cells(state[:2])] = True
         if target_visible({"mask": mask}):
             located = locate_target(depth, np.asarray(mask), state)
             if located is not None:
                 self.target[self.map.cells(located[:2])] = True
                 self.target_xyz = located
         blocked = self._blocked(state, last_action)
+        self.map.clear_footprint(state[:2], 0.2)
+        if self.planner:
+            self.plan_map.clear_footprint(state[:2], 0.2)
         self.last_state = state.copy()
         self.vector = self._vector(state, blocked)
         if self.planner:
@@ -129,6 +144,8 @@ class EgoMemory:
             return False
         ahead = state[:2] + ask_world / asked * (self.grid_cfg.body_radius + 0.5 * self.cell)
         self.map.obstacle_hits[self.map.cells(ahead)] += 1
+        if self.planner:
+            self.plan_map.obstacle_hits[self.plan_map.cells(ahead)] += 1
         return True
 
     def _vector(self, state: np.ndarray, blocked: bool) -> np.ndarray:
@@ -144,16 +161,27 @@ class EgoMemory:
         return vector
 
     def _path_hint(self, state: np.ndarray) -> np.ndarray:
-        """The ``PLANNER`` entries for the body at ``state``."""
-        target = None if self.target_xyz is None else self.map.cells(self.target_xyz[:2])
-        path = shortest_path(self.map.grid(), self.visited, self.map.cells(state[:2]), target,
-                             self.cell)  # fmt: skip
+        """The ``PLANNER`` entries for the body at ``state``, planned on the fine grid cropped
+        to what was seen (a home, not the 30 m square: a few ms a step)."""
+        grid = self.plan_map.grid()
+        rows, cols = np.nonzero(grid != OccupancyMap.UNKNOWN)
+        here = self.plan_map.cells(state[:2])
+        r0, c0 = max(0, min(rows.min(), here[0]) - 2), max(0, min(cols.min(), here[1]) - 2)
+        r1, c1 = max(rows.max(), here[0]) + 3, max(cols.max(), here[1]) + 3
+        target = None
+        if self.target_xyz is not None:
+            tr, tc = self.plan_map.cells(self.target_xyz[:2])
+            target = (int(np.clip(tr, r0, r1 - 1)) - r0, int(np.clip(tc, c0, c1 - 1)) - c0)
+        path = shortest_path(grid[r0:r1, c0:c1], self.plan_visited[r0:r1, c0:c1],
+                             (here[0] - r0, here[1] - c0), target, PLAN_CELL)  # fmt: skip
         if len(path) == 0:
             return np.zeros(len(PLANNER), np.float32)
         if len(path) == 1:  # standing on the goal cell: the target's own entries say the rest
             return np.array([0.0, 0.0, 0.0, 1.0], np.float32)
-        length = float(np.hypot(*np.diff(path, axis=0).T).sum()) * self.cell
-        offset = self.map.centre(*path[min(PATH_LOOKAHEAD, len(path) - 1)]) - state[:2]
+        path = path + (r0, c0)
+        length = float(np.hypot(*np.diff(path, axis=0).T).sum()) * PLAN_CELL
+        ahead = path[min(int(round(PATH_LOOKAHEAD / PLAN_CELL)), len(path) - 1)]
+        offset = self.plan_map.centre(*ahead) - state[:2]
         c, s = math.cos(state[2]), math.sin(state[2])
         forward, left = c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1]
         norm = max(math.hypot(forward, left), 1e-6)
@@ -181,43 +209,63 @@ class EgoMemory:
 
 
 def shortest_path(grid: np.ndarray, visited: np.ndarray, start: tuple[int, int],
-                  target: tuple[int, int] | None, cell: float) -> np.ndarray:  # fmt: skip
+                  target: tuple[int, int] | None, cell: float, body_radius: float = 0.25,
+                  margin: float = 0.1, reach: float = 0.45) -> np.ndarray:  # fmt: skip
     """Cells ``[N, 2]`` (row, col) from ``start`` to the goal over an ``OccupancyMap.grid()``
     with ``cell`` metres per cell; empty when there is no goal or no way there.
 
-    The goal is the reachable cell nearest ``target`` (the path may cross unknown space inside
-    the seen area's bounding box, at a higher cost); without a target, the best frontier: a
-    seen cell next to unknown space, at least 0.9 m away by path, not next to a ``visited``
-    cell, near by path and rich in unknown space around it (2.5 m of detour for a frontier all
-    unknown). Obstacles are impassable; cells touching one are passable but dear (at 0.3 m a
-    cell, an inflated clearance would close doorways)."""
-    obstacle = grid == OccupancyMap.OBSTACLE
+    Cells nearer than ``0.8 * body_radius`` to a mapped obstacle are impassable, nearer than
+    ``body_radius + margin`` passable but dear (x5): a body pressed against an obstacle must
+    still find a way off it. With a ``target`` the goal is the reachable cell nearest it (the
+    path may cross unknown space inside the seen area's bounding box, at x3), if that cell is
+    within ``reach`` of it; if not (a target seen over a partial wall or through a doorway),
+    the frontier nearest it by path plus straight-line distance, so the search goes on towards
+    it. Without a target, the best frontier: a seen cell next to unknown space, at least 0.9 m
+    away by path, more than 0.45 m from a ``visited`` cell, scored by path length minus 2.5 m
+    for a frontier whose 0.9 m surroundings are all unknown (the ``frontier`` searcher's rule)."""
     unknown = grid == OccupancyMap.UNKNOWN
     rows, cols = np.nonzero(~unknown)
     if rows.size == 0:
         return np.zeros((0, 2), int)
-    cost = np.where(obstacle, np.inf, 1.0) + 4.0 * ndimage.binary_dilation(obstacle)
+    clearance = ndimage.distance_transform_edt(grid != OccupancyMap.OBSTACLE) * cell
+    base = np.where(clearance > 0.8 * body_radius, 1.0, np.inf)
+    base[clearance <= body_radius + margin] *= 5.0
+    base[start] = 1.0
+    goal = None
     if target is not None:
         box = np.zeros_like(unknown)
         box[rows.min() : rows.max() + 1, cols.min() : cols.max() + 1] = True
-        cost[unknown & ~box] = np.inf
-        cost[unknown & box & ~obstacle] += 2.0
-    else:
-        cost[unknown] = np.inf
-    cost[start] = 1.0
-    dist, pred = grid_distances(cost, start)
-    if target is not None:
+        cost = np.where(unknown, np.where(box, 3.0 * base, np.inf), base)
+        cost[start] = 1.0
+        dist, pred = grid_distances(cost, start)
         reachable = np.argwhere(np.isfinite(dist))
-        score = ((reachable - np.asarray(target)) ** 2).sum(1) + 0.1 * dist[tuple(reachable.T)]
-        goal = tuple(reachable[int(np.argmin(score))])
-    else:
+        d2 = ((reachable - np.asarray(target)) ** 2).sum(1)
+        best = int(np.argmin(d2 + 0.1 * dist[tuple(reachable.T)]))
+        if math.sqrt(d2[best]) * cell <= reach:
+            goal = tuple(reachable[best])
+    if goal is None:
+        cost = np.where(unknown, np.inf, base)
+        dist, pred = grid_distances(cost, start)
         frontier = ndimage.binary_dilation(unknown) & np.isfinite(dist) & ~unknown
-        frontier &= ~ndimage.binary_dilation(visited) & (dist * cell >= 0.9)
+        frontier &= dist * cell >= 0.9
+        if visited.any():
+            frontier &= ndimage.distance_transform_edt(~visited) * cell > 0.45
+        if target is not None:
+            ij = np.indices(grid.shape)
+            toward = np.hypot(ij[0] - target[0], ij[1] - target[1]) * cell
+            score = np.where(frontier, dist * cell + toward, np.inf)
+        else:
+            window = max(3, int(round(0.9 / cell)) | 1)
+            gain = ndimage.uniform_filter(unknown.astype(np.float32), size=window)
+            score = np.where(frontier, dist * cell - 2.5 * gain, np.inf)
         if not frontier.any():
-            return np.zeros((0, 2), int)
-        gain = ndimage.uniform_filter(unknown.astype(np.float32), size=3)
-        score = np.where(frontier, dist * cell - 2.5 * gain, np.inf)
-        goal = np.unravel_index(np.argmin(score), score.shape)
+            if target is None:
+                return np.zeros((0, 2), int)
+            reachable = np.argwhere(np.isfinite(dist))  # nothing left to explore: get close
+            d2 = ((reachable - np.asarray(target)) ** 2).sum(1)
+            goal = tuple(reachable[int(np.argmin(d2))])
+        else:
+            goal = np.unravel_index(np.argmin(score), score.shape)
     n_cols, node, path = dist.shape[1], int(goal[0]) * dist.shape[1] + int(goal[1]), []
     while node >= 0:
         path.append(divmod(node, n_cols))

@@ -29,7 +29,7 @@ from .baselines import NoisyPolicy, RandomPolicy, make_teacher
 
 POLICY_FORMAT = "egoseek-policy/1"
 DEFAULT_POLICY = Path(__file__).parent / "policies" / "default.pt"
-BASELINES = ("random", "noisy", "frontier", "frontier-simple", "frontier-smooth")
+BASELINES = ("random", "noisy", "frontier", "frontier-simple", "frontier-smooth", "planner")
 
 
 class PolicyError(ValueError):
@@ -215,14 +215,15 @@ def no_default_message() -> str:
 
 def load_policy(name: str | Path, device: str = "cpu", seed: int | None = None):
     """``default``, a path to a ``policy.pt``, or a baseline: ``random``, ``noisy``, ``frontier``
-    (``frontier-simple``: the CPU recipe's teacher, no head scan while walking, no side-steps).
+    (``frontier-simple``: no head scan while walking, no side-steps), ``planner`` (the CPU
+    recipe's teacher, planner_teacher.py).
 
     ``noisy`` wraps the default policy; ``noisy:PATH`` wraps the policy at PATH.
     """
     name = str(name)
     if name == "random":
         return RandomPolicy(seed)
-    if name in ("frontier", "frontier-simple", "frontier-smooth"):
+    if name in ("frontier", "frontier-simple", "frontier-smooth", "planner"):
         return make_teacher(name)
     if name == "noisy" or name.startswith("noisy:"):
         inner = name.partition(":")[2] or "default"
@@ -234,7 +235,8 @@ def load_policy(name: str | Path, device: str = "cpu", seed: int | None = None):
     path = Path(name)
     if not path.exists():
         raise PolicyError(
-            f"unknown policy {name!r}: use default, random, noisy, frontier or a path to a policy.pt"
+            f"unknown policy {name!r}: use default, random, noisy, frontier, planner or a path to "
+            "a policy.pt"
         )
     if path.is_dir():
         path = path / "policy.pt"

@@ -202,7 +202,7 @@ def cpu() -> Config:
         demo_episodes=200,
         demo_fraction=0.25,
         bc_pretrain_updates=2500,
-        teacher="frontier-simple",
+        teacher="planner",
         dagger_rounds=3,
         dagger_episodes=100,
         dagger_beta=0.5,

@@ -3,7 +3,7 @@
 Rows are policies, columns are cells ``(split, height, placement)``. The main policy is
 evaluated at the three heights and both placements on training-seed homes and on held-out
 seeds; the ablation (the same recipe trained with the head locked, section 6.2) and the
-baselines (``noisy``, ``frontier``, ``random``) at 1.65 m, where the paper's targets are. Every
+baselines (``noisy``, ``frontier``, ``planner``, ``random``) at 1.65 m, where the paper's targets are. Every
 row meets the same seeded scenarios. Writes ``table1.md``, ``table1.json`` and ``table1.png``.
 """
 

@@ -154,7 +154,7 @@ class Trainer:
         from .baselines import make_teacher
         from .policy import LearnedPolicy
 
-        cfg, teacher = self.cfg, make_teacher(self.cfg.teacher)
+        cfg, teacher = self.cfg, make_teacher(self.cfg.teacher, self.cfg)
         for phase in range(self.progress.imitation_phases, cfg.dagger_rounds + 1):
             student, beta, count = None, 1.0, cfg.demo_episodes
             first = 0 if phase == 0 else cfg.demo_episodes + (phase - 1) * cfg.dagger_episodes
@@ -190,8 +190,11 @@ class Trainer:
             if student is not None:  # always asked: its memory must see every step
                 proposal = student.act(obs, deterministic=True, info=info)
             action = label if use_teacher else proposal
+            executed = np.asarray(action, np.float32)
             if student is not None:
-                student.last_action = np.asarray(action, np.float32)  # what was executed
+                student.last_action = executed
+            if hasattr(teacher, "last_action"):  # a teacher with a memory marks the same moves
+                teacher.last_action = executed
             obs, reward, terminated, truncated, info = env.step(action)
             self.demos.add_step(action, reward, terminated, newest_frame(obs, self.cfg), obs["mask"],
                                 obs["head"], expert=label, memory=memory(obs, info, action))  # fmt: skip

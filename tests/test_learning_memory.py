@@ -145,6 +145,16 @@ def test_the_path_to_a_target_goes_round_a_wall_through_its_gap():
     assert shortest_path(grid, visited, (5, 15), (15, 15), 0.3)[-1][0] < 10
 
 
+def test_a_target_seen_over_a_wall_with_no_known_way_leads_to_the_frontier_nearest_it():
+    grid, visited = walled_room(), np.zeros((20, 20), bool)
+    grid[10, 2:4] = OccupancyMap.OBSTACLE  # no gap: the far side cannot be reached yet
+    grid[:10, 17:] = OccupancyMap.UNKNOWN  # but this side is unexplored on the right
+    path = shortest_path(grid, visited, (5, 5), (15, 5), 0.3)
+    goal = tuple(path[-1])
+    assert goal[1] == 16 and goal[0] >= 7  # the frontier, at its end nearest the target
+    assert all(tuple(c)[0] < 10 for c in path)  # never into the wall
+
+
 def test_without_a_target_the_path_leads_to_a_frontier_not_yet_visited():
     grid, visited = walled_room(), np.zeros((20, 20), bool)
     assert len(shortest_path(grid, visited, (5, 15), None, 0.3)) == 0  # all seen: nothing left
@@ -179,6 +189,38 @@ def test_the_planner_entries_point_along_the_path_in_the_body_frame():
     assert vector_width(small_memory_cpu()) == planned.width
     assert vector_width(small_memory_cpu(memory_planner=False)) == len(VECTOR)
     assert vector_width(small_memory_cpu(memory_size=0)) == 0
+
+
+def test_the_body_footprint_clears_obstacles_mapped_where_it_stands():
+    memory = EgoMemory(size=16, cell=0.3, planner=True)
+    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, head_height=1.65,
+                   height_noise=0.0, placement="no-cabinets")  # fmt: skip
+    obs, info = env.reset(seed=1)
+    memory.observe(obs["depth"][0], obs["mask"], info["state"])
+    for grid_map in (memory.map, memory.plan_map):  # a stray mark under the body
+        grid_map.obstacle_hits[grid_map.cells(info["state"][:2])] += 1
+    memory.observe(obs["depth"][0], obs["mask"], info["state"])
+    for grid_map in (memory.map, memory.plan_map):
+        assert grid_map.obstacle_hits[grid_map.cells(info["state"][:2])] == 0
+    assert memory.vector[-1] == 1.0  # and a path off the spot exists
+
+
+def test_the_planner_teacher_finds_the_target_from_the_students_memory():
+    from egoseek.learning.baselines import RandomPolicy, make_teacher
+    from egoseek.learning.evaluate import evaluate
+
+    teacher = make_teacher("planner")
+    assert teacher.memory.size == 64 and teacher.memory.planner
+    assert make_teacher("planner", small_memory_cpu()).memory.size == 16
+    result = evaluate(teacher, episodes=6, head_height=1.65, placement="no-cabinets", homes=3,
+                      progress=False)  # fmt: skip
+    # the recipe's teacher: 95% on 100 episodes (docs/learning.md); random finds nothing here
+    assert result["success_rate"] >= 4 / 6 and result["collisions_per_episode"] < 5
+    chance = evaluate(RandomPolicy(0), episodes=6, head_height=1.65, placement="no-cabinets",
+                      homes=3, progress=False)  # fmt: skip
+    assert chance["success_rate"] < result["success_rate"] - 0.5
+    with pytest.raises(ValueError, match="odometry"):
+        teacher.act({"depth": np.zeros((5, 84, 84)), "mask": np.zeros(29)}, info={})
 
 
 def memory_policy(tmp_path) -> LearnedPolicy:
