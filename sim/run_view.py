@@ -233,8 +233,12 @@ class LiveOutput:
         write_summary(self.scene, self.view.tracks.values(), self.summary)
 
     def close(self) -> None:
-        """Close the video; write the summary once more if the tracks changed since."""
+        """Close the video, its last frame the last state (a short run on a busy machine may
+        end before the timer's first frame); write the summary once more if the tracks
+        changed since."""
         if self.writer is not None:
+            if self.view.changed:
+                self.writer.append(self.view.render(self.renderer))
             self.writer.close()
             self.renderer.close()
         if self.summary and self.view.track_updates != self._summarised[1]:

@@ -11,7 +11,7 @@ from PIL import Image
 
 from egoseek.messages import BodyPose, CharacterPose, DepthImage, EpisodeStatus, Plan
 from egoseek.motion import make_generator
-from egoseek.sim.run_view import RunView
+from egoseek.sim.run_view import LiveOutput, RunView
 
 TARGET = np.array([6.0, 2.0, 0.4])
 
@@ -132,3 +132,18 @@ def test_run_view_refuses_bad_messages_and_keeps_what_it_had(index, words):
     with pytest.raises(ValueError, match=words.replace("(", r"\(").replace(")", r"\)")):
         feed(view, [(topic, msg)])
     assert (view.pose, view.plan, view.depth) == before
+
+
+def test_the_video_ends_on_the_last_state_even_if_the_timer_never_ticked(tmp_path):
+    from egoseek.sim import make_home
+
+    view = RunView()
+    output = LiveOutput(view, make_home(seed=0), tmp_path / "v.mp4", tmp_path / "s.png", fps=5)
+    feed(view, walk(3))  # a run that ends before the first tick
+    output.close()
+    assert output.writer.frames == 1
+    with imageio.get_reader(tmp_path / "v.mp4") as reader:
+        assert len([frame for frame in reader.iter_data()]) == 1
+    idle = LiveOutput(RunView(), make_home(seed=0), tmp_path / "w.mp4", None, fps=5)
+    idle.close()  # nothing happened: nothing to show
+    assert idle.writer.frames == 0
