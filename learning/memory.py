@@ -11,8 +11,11 @@ the agent, rotated into the body frame (forward is up, the agent at the centre),
 cell with a bit per layer (``LAYERS``). ``unpack`` turns a batch of them into float channels for
 the network. ``vector`` holds what a map shows poorly (``VECTOR``): where the target was last
 seen, relative to the body, and whether the last move was blocked (odometry moved much less than
-the last action asked: what a bumper would say; the blocked cell also becomes an obstacle). Packed maps cost ``size * size`` bytes a step, so a replay of 100k steps at 48x48
-holds 230 MB of them.
+the last action asked: what a bumper would say; the blocked cell also becomes an obstacle).
+With ``planner=True`` the vector also carries where the shortest path over a finer grid of the
+same frames leads (``PLANNER``, ``shortest_path``): to the target once located, to the best
+frontier before. Packed maps cost ``size * size`` bytes a step, so a replay of 100k steps at
+64x64 holds 410 MB of them.
 """
 
 from __future__ import annotations
