@@ -21,6 +21,7 @@ a copy with the same weights and its own copy of the memory (the replanner imagi
 from __future__ import annotations
 
 import copy
+import math
 from pathlib import Path
 
 import numpy as np
@@ -92,6 +93,7 @@ class LearnedPolicy:
 
             self.memory = EgoMemory.for_config(self.config)
         self.last_action = np.zeros(5, np.float32)  # what was executed last (the trainer sets it)
+        self.last_state: np.ndarray | None = None  # the odometry of the last call
 
     @property
     def needs_state(self) -> bool:
@@ -137,9 +139,16 @@ class LearnedPolicy:
         if self.memory is not None:
             self.memory.reset()
         self.last_action = np.zeros(5, np.float32)
+        self.last_state = None
 
     def prepare(self, obs: dict, info: dict | None = None) -> dict[str, np.ndarray]:
-        """The network's observation (``network_obs``), the memory updated with this frame."""
+        """The network's observation (``network_obs``), the memory updated with this frame.
+
+        ``info["action_from_odometry"]`` (a body that is not the abstract agent: a character in
+        the full-body loop, a robot): take the last action to be what the body did between the
+        last two calls' states, not what was asked. Fetch cannot side-step and a gait lags its
+        plan, so comparing the asked move with odometry would report blocked moves that were
+        not, and map obstacles where there are none."""
         memory = None
         if self.memory is not None:
             if info is None or "state" not in info:
@@ -147,8 +156,11 @@ class LearnedPolicy:
                     f"policy {self.source or '(in memory)'} keeps a map and needs odometry: pass "
                     "info={'state': [x, y, yaw, height, tilt, pan]} to act()"
                 )
-            packed = self.memory.observe(obs["depth"][0], obs["mask"], info["state"],
-                                         self.last_action)  # fmt: skip
+            state = np.asarray(info["state"], np.float64)
+            if info.get("action_from_odometry") and self.last_state is not None:
+                self.last_action = executed_action(self.last_state, state)
+            packed = self.memory.observe(obs["depth"][0], obs["mask"], state, self.last_action)
+            self.last_state = state.copy()
             memory = (packed, self.memory.vector.copy())
         return network_obs(obs, self.config, memory, self.last_action)
 
@@ -165,6 +177,19 @@ class LearnedPolicy:
                 action = self.actor(o, self.generator)[1]
         self.last_action = action[0].cpu().numpy().astype(np.float32)
         return self.last_action.copy()
+
+
+def executed_action(previous: np.ndarray, state: np.ndarray) -> np.ndarray:
+    """The normalised action ``[dx, dy, dyaw, dtilt, dpan]`` that moves the abstract body from
+    state ``previous`` to ``state`` (``[x, y, yaw, height, tilt, pan]``), clipped to [-1, 1]."""
+    from .baselines import MAX_STEP
+
+    previous, state = np.asarray(previous, np.float64), np.asarray(state, np.float64)
+    dx, dy = state[:2] - previous[:2]
+    c, s = math.cos(previous[2]), math.sin(previous[2])
+    dyaw = (state[2] - previous[2] + math.pi) % (2 * math.pi) - math.pi
+    delta = np.array([c * dx + s * dy, -s * dx + c * dy, dyaw, *(state[4:6] - previous[4:6])])
+    return np.clip(delta / MAX_STEP, -1.0, 1.0).astype(np.float32)
 
 
 def network_obs(obs: dict, cfg, memory: tuple[np.ndarray, np.ndarray] | None = None,

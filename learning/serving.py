@@ -60,7 +60,8 @@ class PolicyServer:
             raise ValueError(
                 f"ActRequest.imagine must be '', 'start' or 'continue', got {req.imagine!r}"
             )
-        info = {"state": state} if state.size else None
+        # the graph's body is a character or a robot, not the abstract agent (LearnedPolicy.prepare)
+        info = {"state": state, "action_from_odometry": True} if state.size else None
         policy = self._served_policy(int(req.episode), req.imagine)
         return ActReply(action=self._act(obs, bool(req.deterministic), info, policy))
 
@@ -111,7 +112,8 @@ class PolicyServer:
         if self.needs_state:  # odometry: where the frame was seen from
             from .memory import state_from_camera_pose
 
-            info = {"state": state_from_camera_pose(msg.camera_pose, msg.tilt, msg.pan)}
+            info = {"state": state_from_camera_pose(msg.camera_pose, msg.tilt, msg.pan),
+                    "action_from_odometry": True}  # fmt: skip
         action = self._act(obs, self.deterministic, info)
         return Action(stamp=msg.stamp, values=action, episode=msg.episode, step=msg.step)
 

@@ -313,10 +313,13 @@ class Replanner:
 
 
 def policy_callable(policy, deterministic: bool = True) -> Policy:
-    """Adapt an ``egoseek.learning`` policy (``act(obs, deterministic, info)``) to ``Policy``."""
+    """Adapt an ``egoseek.learning`` policy (``act(obs, deterministic, info)``) to ``Policy``.
+    The character's motion is not the abstract agent's, so a policy with a memory takes its last
+    action from the states it is called at (``action_from_odometry``)."""
 
     def act(obs: dict, state: np.ndarray) -> np.ndarray:
-        return policy.act(obs, deterministic=deterministic, info={"state": np.asarray(state)})
+        info = {"state": np.asarray(state), "action_from_odometry": True}
+        return policy.act(obs, deterministic=deterministic, info=info)
 
     return act
 

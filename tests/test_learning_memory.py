@@ -250,6 +250,31 @@ def test_a_memory_policy_needs_odometry_and_its_fork_leaves_it_alone(tmp_path):
     assert twin.actor is policy.actor  # the fork shares the weights
 
 
+def test_executed_action_inverts_a_move_in_the_body_frame():
+    from egoseek.learning.policy import executed_action
+
+    facing_y = np.array([1.0, 2.0, np.pi / 2, 1.6, 0.0, 0.0])
+    moved = np.array([0.95, 2.2, np.pi / 2 + 0.25, 1.6, 0.1, -0.2])  # 0.2 ahead, 0.05 to the left
+    np.testing.assert_allclose(executed_action(facing_y, moved), [1.0, 0.5, 0.5, 0.4, -0.8],
+                               atol=1e-6)  # fmt: skip
+    far_right = executed_action(facing_y, facing_y + [5, 0, 0, 0, 0, 0])  # +x is its right
+    np.testing.assert_allclose(far_right[:2], [0.0, -1.0], atol=1e-6)  # clipped
+
+
+def test_a_body_that_is_not_the_abstract_agent_reports_no_phantom_blocks(tmp_path):
+    """Fetch drops a side-step the policy asked for: with ``action_from_odometry`` the memory
+    compares odometry with what the body did, so no blocked move and no obstacle are invented."""
+    policy = memory_policy(tmp_path)
+    env = make_env(policy.config, seed=0)
+    obs, info = env.reset(seed=2)
+    for from_odometry, blocked in ((False, 1.0), (True, 0.0)):
+        policy.reset(info)
+        policy.act(obs, info={"state": info["state"], "action_from_odometry": from_odometry})
+        policy.last_action = np.array([0.0, 1.0, 0, 0, 0], np.float32)  # asked: a side-step
+        policy.act(obs, info={"state": info["state"], "action_from_odometry": from_odometry})
+        assert policy.memory.vector[4] == blocked  # the body stayed where it was
+
+
 def test_a_memory_policy_repeats_itself_after_reset(tmp_path):
     policy = memory_policy(tmp_path)
     env = make_env(policy.config, seed=0)
