@@ -189,10 +189,12 @@ class OccupancyMap:
         length = np.linalg.norm(ends, axis=1, keepdims=True)
         shortened = ends * np.clip((length - self.cfg.cell) / np.maximum(length, 1e-6), 0, 1)
         along = camera_xyz[:2] + steps[None, :, None] * shortened[:, None, :]
+        # a cell's count only says whether it was hit (grid() tests > 0): a buffered += counts
+        # a cell hit by several rays once, and is much faster than np.add.at
         r, c = self.cells(along.reshape(-1, 2))
-        np.add.at(self.free_hits, (r, c), 1)
+        self.free_hits[r, c] += 1
         r, c = self.cells(points[blocking, :2])
-        np.add.at(self.obstacle_hits, (r, c), 1)
+        self.obstacle_hits[r, c] += 1
 
     def clear_footprint(self, xy: np.ndarray, radius: float) -> None:
         """No obstacle within ``radius`` of where the body stands: it is there, so whatever was
