@@ -115,8 +115,9 @@ class Config:
     DAgger round, and once more after the last)."""
     teacher: str = "frontier"
     """The searcher imitated: ``frontier`` (the baseline as it is), ``frontier-simple`` (no head
-    scan while walking, no side-steps) or ``frontier-smooth`` (that, re-planned every step, its
-    walking speed falling smoothly with the heading error: the easiest to clone; docs/learning.md)."""
+    scan while walking, no side-steps), ``frontier-smooth`` (that, re-planned every step, its
+    walking speed falling smoothly with the heading error) or ``planner`` (acts from the
+    student's own memory, ``planner_teacher.py``: the one that clones; docs/learning.md)."""
     dagger_rounds: int = 0
     """DAgger rounds after the first behaviour cloning: the student drives (the teacher's action
     is executed with probability ``dagger_beta ** round``), the teacher labels every step."""
@@ -167,15 +168,16 @@ def cpu() -> Config:
 
     The policy sees what the paper's sees (5 depth frames, the mask features, the head angles)
     and, in addition, an egocentric map of what its own frames showed (``memory.py``: 64 cells
-    of 0.3 m around it, with a vector for the last target estimate and a blocked-move flag) and
-    its previous action. Frames are rendered at the camera contract's 84x84 and pooled to 42x42
-    (crop 38); the heads are 2 hidden layers of 256, the encoders 3 conv layers each, latent 128,
-    batch 128.
-    It learns by DAgger from the ``frontier-simple`` searcher: 200 demonstrations, behaviour
-    cloning, then 3 rounds of 100 episodes that the student drives more and more (the teacher's
-    action executed with probability 0.5, 0.25, 0.125), every step labelled by the teacher,
-    2,500 cloning updates after each (run B of docs/learning.md; the ``frontier-smooth``
-    teacher with 4 rounds did worse). SAC fine-tuning after it is off
+    of 0.3 m around it, with a vector for the last target estimate, a blocked-move flag and the
+    planner's hint: where the shortest path over its own map leads) and its previous action.
+    Frames are rendered at the camera contract's 84x84 and pooled to 42x42 (crop 38); the heads
+    are 2 hidden layers of 256, the encoders 3 conv layers each, latent 128, batch 128.
+    It learns by DAgger from the ``planner`` searcher (``planner_teacher.py``: it acts from the
+    same memory, so its labels are a function of what the student sees): 200 demonstrations,
+    behaviour cloning, then 3 rounds of 100 episodes that the student drives more and more (the
+    teacher's action executed with probability 0.5, 0.25, 0.125), every step labelled by the
+    teacher, 2,500 cloning updates after each (run R of docs/learning.md; runs B and P, with
+    the ``frontier-simple`` teacher, reached 44% and 62%). SAC fine-tuning after it is off
     (``total_steps=0``): in our runs it did not improve the cloned policy; ``--steps N`` turns
     it on (demonstrations mixed into each batch, a cloning term in the actor loss, the critic
     warmed up first). docs/learning.md has every run.
