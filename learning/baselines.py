@@ -462,15 +462,15 @@ def make_teacher(name: str, cfg=None):
         return FrontierPolicy(
             FrontierConfig(walk_pan=0.0, lateral=False, smooth=True, replan_every=1)
         )
-    if name == "planner":  # acts from the student's own memory (planner_teacher.py)
+    if name in ("planner", "planner-forward"):  # acts from the student's own memory
         from .planner_teacher import PlannerTeacher, PlannerTeacherConfig
 
-        if cfg is None or not cfg.memory_size:
-            return PlannerTeacher()
-        return PlannerTeacher(PlannerTeacherConfig(cfg.memory_size, cfg.memory_cell))
+        sized = {} if cfg is None or not cfg.memory_size else {
+            "memory_size": cfg.memory_size, "memory_cell": cfg.memory_cell}  # fmt: skip
+        return PlannerTeacher(PlannerTeacherConfig(**sized, lateral=name == "planner"))
     raise ValueError(
-        f"unknown teacher {name!r}: use 'frontier', 'frontier-simple', 'frontier-smooth' or "
-        "'planner'"
+        f"unknown teacher {name!r}: use 'frontier', 'frontier-simple', 'frontier-smooth', "
+        "'planner' or 'planner-forward'"
     )
 
 

@@ -42,6 +42,9 @@ class PlannerTeacherConfig:
     """How far ahead along the path each step aims (a full step when the path is longer)."""
     approach_distance: float = 0.2
     """Stop this far (horizontally) from the target's estimate."""
+    lateral: bool = True
+    """Side-step towards the path (False: only turn and walk forward, as a differential-drive
+    base like fetch must)."""
 
 
 class PlannerTeacher:
@@ -114,7 +117,7 @@ class PlannerTeacher:
             action[2] = heading / MAX_STEP[2]
             if abs(heading) < 0.8:  # walk forward once roughly facing the way
                 action[0] = move[0] / MAX_STEP[0]
-            action[1] = move[1] / MAX_STEP[1]
+            action[1] = move[1] / MAX_STEP[1] if self.cfg.lateral else 0.0
         elif face is not None:
             action[2] = face / MAX_STEP[2]
         else:

@@ -30,7 +30,15 @@ from .baselines import NoisyPolicy, RandomPolicy, make_teacher
 
 POLICY_FORMAT = "egoseek-policy/1"
 DEFAULT_POLICY = Path(__file__).parent / "policies" / "default.pt"
-BASELINES = ("random", "noisy", "frontier", "frontier-simple", "frontier-smooth", "planner")
+BASELINES = (
+    "random",
+    "noisy",
+    "frontier",
+    "frontier-simple",
+    "frontier-smooth",
+    "planner",
+    "planner-forward",
+)
 
 
 class PolicyError(ValueError):
@@ -241,14 +249,14 @@ def no_default_message() -> str:
 def load_policy(name: str | Path, device: str = "cpu", seed: int | None = None):
     """``default``, a path to a ``policy.pt``, or a baseline: ``random``, ``noisy``, ``frontier``
     (``frontier-simple``: no head scan while walking, no side-steps), ``planner`` (the CPU
-    recipe's teacher, planner_teacher.py).
+    recipe's teacher, planner_teacher.py; ``planner-forward``: it without side-steps).
 
     ``noisy`` wraps the default policy; ``noisy:PATH`` wraps the policy at PATH.
     """
     name = str(name)
     if name == "random":
         return RandomPolicy(seed)
-    if name in ("frontier", "frontier-simple", "frontier-smooth", "planner"):
+    if name in ("frontier", "frontier-simple", "frontier-smooth", "planner", "planner-forward"):
         return make_teacher(name)
     if name == "noisy" or name.startswith("noisy:"):
         inner = name.partition(":")[2] or "default"

@@ -223,6 +223,24 @@ def test_the_planner_teacher_finds_the_target_from_the_students_memory():
         teacher.act({"depth": np.zeros((5, 84, 84)), "mask": np.zeros(29)}, info={})
 
 
+def test_the_forward_planner_teacher_never_side_steps():
+    from egoseek.learning.baselines import make_teacher
+
+    teacher = make_teacher("planner-forward")
+    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, head_height=1.05,
+                   height_noise=0.0, placement="no-cabinets")  # fmt: skip
+    obs, info = env.reset(seed=3)
+    teacher.reset(info)
+    actions = []
+    for _ in range(30):
+        actions.append(teacher.act(obs, info=info))
+        obs, _, terminated, truncated, info = env.step(actions[-1])
+        if terminated or truncated:
+            break
+    actions = np.array(actions)
+    assert (actions[:, 1] == 0).all() and np.abs(actions[:, [0, 2]]).sum() > 1  # it does move
+
+
 def memory_policy(tmp_path) -> LearnedPolicy:
     payload = policy_payload(SacCurl(small_memory_cpu(), seed=0), recipe="cpu", steps=0, seed=0,
                              head_enabled=True, wall_s=0.0)  # fmt: skip
