@@ -26,6 +26,20 @@ TILT_LIMITS = (-1.0, 0.6)
 PAN_LIMITS = (-1.4, 1.4)
 
 
+TEACHERS = ("frontier", "frontier-simple", "frontier-smooth", "planner", "planner-forward")
+"""The searchers ``make_teacher`` builds (each also a baseline of ``load_policy``)."""
+
+
+def scan_pan(pan: float, direction: float, amplitude: float) -> tuple[float, float]:
+    """The walking head scan: the next pan goal and direction, side to side at full speed
+    between +-``amplitude``, turning back at the ends. It depends only on the pan and the last
+    pan direction (what the previous action shows), so a policy can learn it, unlike a clock."""
+    goal = pan + direction * MAX_STEP[4]
+    if abs(goal) >= amplitude:
+        return math.copysign(amplitude, goal), -direction
+    return goal, direction
+
+
 def target_visible(obs: dict) -> bool:
     """The mask features say the target is in view (sim/mask_features.py: block sum > 0)."""
     return bool(np.asarray(obs["mask"])[4:].sum() > 0)
@@ -377,15 +391,10 @@ class FrontierPolicy:
         )
 
     def _scan(self, state: np.ndarray) -> float:
-        """The head's pan goal while walking: side to side at full speed between +-walk_pan,
-        turning back at the ends. It depends only on the pan and the last pan direction (what
-        the previous action shows), so a policy can learn it, unlike a clock."""
+        """The head's pan goal while walking (``scan_pan``; 0 without a scan)."""
         if self.cfg.walk_pan <= 0:
             return 0.0
-        goal = state[5] + self.scan_direction * MAX_STEP[4]
-        if abs(goal) >= self.cfg.walk_pan:
-            self.scan_direction = -self.scan_direction
-            goal = math.copysign(self.cfg.walk_pan, goal)
+        goal, self.scan_direction = scan_pan(state[5], self.scan_direction, self.cfg.walk_pan)
         return float(goal)
 
     def _approach(self, obs: dict, state: np.ndarray) -> np.ndarray:
@@ -468,10 +477,7 @@ def make_teacher(name: str, cfg=None):
         sized = {} if cfg is None or not cfg.memory_size else {
             "memory_size": cfg.memory_size, "memory_cell": cfg.memory_cell}  # fmt: skip
         return PlannerTeacher(PlannerTeacherConfig(**sized, lateral=name == "planner"))
-    raise ValueError(
-        f"unknown teacher {name!r}: use 'frontier', 'frontier-simple', 'frontier-smooth', "
-        "'planner' or 'planner-forward'"
-    )
+    raise ValueError(f"unknown teacher {name!r}: use one of {', '.join(TEACHERS)}")
 
 
 def _wrap(angle: float) -> float:

@@ -83,7 +83,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     ev.add_argument(
         "--policy",
         default="default",
-        help="default | PATH | random | noisy | frontier | frontier-simple | frontier-smooth | planner | planner-forward",
+        help="default | PATH | random | noisy | frontier | frontier-simple | frontier-smooth | "
+        "planner | planner-forward",  # policy.BASELINES, not imported: keeps --help fast
     )
     ev.add_argument("--episodes", type=int, default=100, help="scenarios per cell (100)")
     ev.add_argument("--head-height", type=float, default=1.65, help="camera height in m (1.65)")

@@ -82,7 +82,11 @@ class EgoMemory:
     @property
     def width(self) -> int:
         """Length of ``vector``."""
-        return len(VECTOR) + (len(PLANNER) if self.planner else 0)
+        return len(VECTOR) + len(PLANNER) * self.planner
+
+    def _grids(self) -> list[OccupancyMap]:
+        """The maps every frame goes into: the network's, and the planner's finer one."""
+        return [self.map, self.plan_map] if self.planner else [self.map]
 
     def reset(self) -> None:
         """Forget everything (a new episode)."""
@@ -113,10 +117,10 @@ class EgoMemory:
                 self.plan_map = OccupancyMap(self.plan_cfg, state[:2])
                 self.plan_visited = np.zeros((self.plan_map.n, self.plan_map.n), bool)
         camera, points, hit = depth_points(depth, state, stride=3)
-        self.map.integrate(camera, points, hit)
+        for grid in self._grids():
+            grid.integrate(camera, points, hit)
         self.visited[self.map.cells(state[:2])] = True
         if self.planner:
-            self.plan_map.integrate(camera, points, hit)
             self.plan_visited[self.plan_map.cells(state[:2])] = True
         if target_visible({"mask": mask}):
             located = locate_target(depth, np.asarray(mask), state)
@@ -124,9 +128,8 @@ class EgoMemory:
                 self.target[self.map.cells(located[:2])] = True
                 self.target_xyz = located
         blocked = self._blocked(state, last_action)
-        self.map.clear_footprint(state[:2], 0.2)
-        if self.planner:
-            self.plan_map.clear_footprint(state[:2], 0.2)
+        for grid in self._grids():
+            grid.clear_footprint(state[:2], 0.8 * self.grid_cfg.body_radius)
         self.last_state = state.copy()
         self.vector = self._vector(state, blocked)
         if self.planner:
@@ -146,9 +149,8 @@ class EgoMemory:
         if asked < 0.02 or moved > 0.5 * asked:
             return False
         ahead = state[:2] + ask_world / asked * (self.grid_cfg.body_radius + 0.5 * self.cell)
-        self.map.obstacle_hits[self.map.cells(ahead)] += 1
-        if self.planner:
-            self.plan_map.obstacle_hits[self.plan_map.cells(ahead)] += 1
+        for grid in self._grids():
+            grid.obstacle_hits[grid.cells(ahead)] += 1
         return True
 
     def _vector(self, state: np.ndarray, blocked: bool) -> np.ndarray:
@@ -241,11 +243,9 @@ def shortest_path(grid: np.ndarray, visited: np.ndarray, start: tuple[int, int],
         cost = np.where(unknown, np.where(box, 3.0 * base, np.inf), base)
         cost[start] = 1.0
         dist, pred = grid_distances(cost, start)
-        reachable = np.argwhere(np.isfinite(dist))
-        d2 = ((reachable - np.asarray(target)) ** 2).sum(1)
-        best = int(np.argmin(d2 + 0.1 * dist[tuple(reachable.T)]))
-        if math.sqrt(d2[best]) * cell <= reach:
-            goal = tuple(reachable[best])
+        nearest, d2 = _nearest_reachable(dist, target, tie_break=0.1)
+        if math.sqrt(d2) * cell <= reach:
+            goal = nearest
     if goal is None:
         cost = np.where(unknown, np.inf, base)
         dist, pred = grid_distances(cost, start)
@@ -264,9 +264,7 @@ def shortest_path(grid: np.ndarray, visited: np.ndarray, start: tuple[int, int],
         if not frontier.any():
             if target is None:
                 return np.zeros((0, 2), int)
-            reachable = np.argwhere(np.isfinite(dist))  # nothing left to explore: get close
-            d2 = ((reachable - np.asarray(target)) ** 2).sum(1)
-            goal = tuple(reachable[int(np.argmin(d2))])
+            goal = _nearest_reachable(dist, target)[0]  # nothing left to explore: get close
         else:
             goal = np.unravel_index(np.argmin(score), score.shape)
     n_cols, node, path = dist.shape[1], int(goal[0]) * dist.shape[1] + int(goal[1]), []
@@ -276,11 +274,18 @@ def shortest_path(grid: np.ndarray, visited: np.ndarray, start: tuple[int, int],
     return np.array(path[::-1], int)
 
 
+def _nearest_reachable(dist: np.ndarray, target: tuple[int, int], tie_break: float = 0.0):
+    """The cell with a finite ``dist`` nearest ``target`` (ties: ``tie_break`` x its path
+    distance), and its squared distance in cells."""
+    reachable = np.argwhere(np.isfinite(dist))
+    d2 = ((reachable - np.asarray(target)) ** 2).sum(1)
+    best = int(np.argmin(d2 + tie_break * dist[tuple(reachable.T)]))
+    return tuple(reachable[best]), float(d2[best])
+
+
 def vector_width(cfg) -> int:
     """Length of the memory's vector under recipe ``cfg`` (0 without a memory)."""
-    if not cfg.memory_size:
-        return 0
-    return len(VECTOR) + (len(PLANNER) if cfg.memory_planner else 0)
+    return len(VECTOR) + len(PLANNER) * cfg.memory_planner if cfg.memory_size else 0
 
 
 def unpack(packed: np.ndarray) -> np.ndarray:

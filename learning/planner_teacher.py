@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .baselines import ACTION_DIM, MAX_STEP, PAN_LIMITS, TILT_LIMITS, _wrap
+from .baselines import ACTION_DIM, MAX_STEP, PAN_LIMITS, TILT_LIMITS, _wrap, scan_pan
 from .memory import EgoMemory
 
 
@@ -50,10 +50,9 @@ class PlannerTeacherConfig:
 class PlannerTeacher:
     """Walk the memory's planned path; scan while exploring, look at the target once located."""
 
-    name = "planner"
-
     def __init__(self, config: PlannerTeacherConfig | None = None):
         self.cfg = config or PlannerTeacherConfig()
+        self.name = "planner" if self.cfg.lateral else "planner-forward"
         self.memory = EgoMemory(self.cfg.memory_size, self.cfg.memory_cell, planner=True)
         self.reset()
 
@@ -100,11 +99,7 @@ class PlannerTeacher:
         return self._command(state, move, tilt=tilt, pan=bearing, face=bearing, pan_is_body=True)
 
     def _scan(self, state: np.ndarray) -> float:
-        """Side to side at full speed between +-walk_pan, turning back at the ends."""
-        goal = state[5] + self.scan_direction * MAX_STEP[4]
-        if abs(goal) >= self.cfg.walk_pan:
-            self.scan_direction = -self.scan_direction
-            goal = math.copysign(self.cfg.walk_pan, goal)
+        goal, self.scan_direction = scan_pan(state[5], self.scan_direction, self.cfg.walk_pan)
         return float(goal)
 
     def _command(self, state, move, tilt, pan, turn=0.0, face=None, pan_is_body=False):

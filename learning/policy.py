@@ -26,19 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .baselines import NoisyPolicy, RandomPolicy, make_teacher
+from .baselines import TEACHERS, NoisyPolicy, RandomPolicy, make_teacher
 
 POLICY_FORMAT = "egoseek-policy/1"
 DEFAULT_POLICY = Path(__file__).parent / "policies" / "default.pt"
-BASELINES = (
-    "random",
-    "noisy",
-    "frontier",
-    "frontier-simple",
-    "frontier-smooth",
-    "planner",
-    "planner-forward",
-)
+BASELINES = ("random", "noisy", *TEACHERS)
 
 
 class PolicyError(ValueError):
@@ -256,7 +248,7 @@ def load_policy(name: str | Path, device: str = "cpu", seed: int | None = None):
     name = str(name)
     if name == "random":
         return RandomPolicy(seed)
-    if name in ("frontier", "frontier-simple", "frontier-smooth", "planner", "planner-forward"):
+    if name in TEACHERS:
         return make_teacher(name)
     if name == "noisy" or name.startswith("noisy:"):
         inner = name.partition(":")[2] or "default"
