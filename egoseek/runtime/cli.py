@@ -226,6 +226,8 @@ def topic_echo(args: argparse.Namespace) -> int:
 
     def on_message(topic: str, header, body, frames) -> None:
         nonlocal printed
+        if args.count and printed >= args.count:  # one spin_once may deliver several
+            return
         try:
             msg = decode(message_type(header.type), body, frames)
             value = summarise(msg, args.full)
