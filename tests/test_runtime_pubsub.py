@@ -87,5 +87,11 @@ def test_a_node_started_before_its_hub_joins_when_the_hub_comes():
     with Node("early", environ={"EGOSEEK_HUB": str(address)}, handle_signals=False) as node:
         node.publisher("chatter", String)
         with HubProcess(address) as hub:
-            assert hub.wait_for_node("early")["publishes"] == {"chatter": "egoseek/String"}
+            # Its first register (sent before publisher() and queued until the hub bound) may
+            # arrive without the topic; the node re-registers at once, so wait for the full entry.
+            def announced(graph: dict) -> bool:
+                early = [n for n in graph["nodes"] if n["name"] == "early"]
+                return bool(early) and early[0]["publishes"] == {"chatter": "egoseek/String"}
+
+            hub.wait_for(announced)
     shutil.rmtree(directory, ignore_errors=True)
