@@ -115,9 +115,11 @@ def depth_points(depth: np.ndarray, state: np.ndarray, stride: int = 3):
     return pose[:3, 3], ray @ pose[:3, :3].T + pose[:3, 3], hit
 
 
-def locate_target(depth: np.ndarray, mask: np.ndarray, state: np.ndarray) -> np.ndarray | None:
+def locate_target(depth: np.ndarray, mask: np.ndarray, state: np.ndarray,
+                  far: float | None = None) -> np.ndarray | None:  # fmt: skip
     """World position of the mask centroid (mask features ``[xc, yc, ...]``) from the depth
-    under it in the newest frame ``[S, S]``; None when that depth is out of range."""
+    under it in the newest frame ``[S, S]``; when that depth is out of range, None, or with
+    ``far`` the point ``far`` metres (z-depth) along the centroid's ray."""
     from egoseek.sim.render import camera_pose_from_state
 
     size = depth.shape[-1]
@@ -126,7 +128,9 @@ def locate_target(depth: np.ndarray, mask: np.ndarray, state: np.ndarray) -> np.
     patch = depth[max(0, row - 1) : row + 2, max(0, col - 1) : col + 2]
     d = float(patch.min()) * 5.0
     if d >= 4.99:
-        return None
+        if far is None:
+            return None
+        d = float(far)
     dirs, cos = _pixel_rays(size)
     ray = dirs[row, col] * d / cos[row, col]
     pose = camera_pose_from_state(state)

@@ -58,6 +58,15 @@ PLAN_CELL = 0.1
 """Cell of the planning grid: fine enough for doorways and the body's clearance (0.3 m cells
 are not: their paths graze furniture)."""
 
+IMPLAUSIBLY_NEAR = 0.4
+"""A sighting that puts the target this near (horizontally) is an occluder's edge under the
+mask's centroid, not the target: one that near and visible would have ended the episode (the
+search task succeeds within 0.5 m), so it is ignored."""
+
+BEYOND_DEPTH_GUESS = 6.0
+"""The mask sees further than the depth (5 m): a target seen beyond the depth's range is
+placed this far along its ray until a sighting within range says where it is."""
+
 
 class EgoMemory:
     """A world grid of ``cell`` metres around the episode's start; ``observe`` returns the
@@ -96,6 +105,8 @@ class EgoMemory:
         self.plan_visited: np.ndarray | None = None
         self.target: np.ndarray | None = None
         self.target_xyz: np.ndarray | None = None
+        self.target_guessed = False  # target_xyz is a BEYOND_DEPTH_GUESS, not a measurement
+        self.plan_goal: tuple[int, int] | None = None  # the last path's goal, a plan_map cell
         self.last_state: np.ndarray | None = None
         self.vector = np.zeros(self.width, np.float32)
 
@@ -123,10 +134,7 @@ class EgoMemory:
         if self.planner:
             self.plan_visited[self.plan_map.cells(state[:2])] = True
         if target_visible({"mask": mask}):
-            located = locate_target(depth, np.asarray(mask), state)
-            if located is not None:
-                self.target[self.map.cells(located[:2])] = True
-                self.target_xyz = located
+            self._locate(depth, np.asarray(mask), state)
         blocked = self._blocked(state, last_action)
         for grid in self._grids():
             grid.clear_footprint(state[:2], 0.8 * self.grid_cfg.body_radius)
@@ -135,6 +143,18 @@ class EgoMemory:
         if self.planner:
             self.vector = np.concatenate([self.vector, self._path_hint(state)])
         return self.egocentric(state)
+
+    def _locate(self, depth: np.ndarray, mask: np.ndarray, state: np.ndarray) -> None:
+        """Update the target's estimate from a frame whose mask shows it."""
+        located = locate_target(depth, mask, state)
+        if located is not None:
+            if math.hypot(*(located[:2] - state[:2])) < IMPLAUSIBLY_NEAR:
+                return
+            self.target[self.map.cells(located[:2])] = True
+            self.target_xyz, self.target_guessed = located, False
+        elif self.target_xyz is None or self.target_guessed:
+            self.target_xyz = locate_target(depth, mask, state, far=BEYOND_DEPTH_GUESS)
+            self.target_guessed = True
 
     def _blocked(self, state: np.ndarray, last_action: np.ndarray | None) -> bool:
         """The last move got less than half of the translation asked for; if so, mark the cell
@@ -177,8 +197,15 @@ class EgoMemory:
         if self.target_xyz is not None:
             tr, tc = self.plan_map.cells(self.target_xyz[:2])
             target = (int(np.clip(tr, r0, r1 - 1)) - r0, int(np.clip(tc, c0, c1 - 1)) - c0)
+        previous = None
+        if self.plan_goal is not None:
+            previous = (self.plan_goal[0] - r0, self.plan_goal[1] - c0)
+            if not (0 <= previous[0] < r1 - r0 and 0 <= previous[1] < c1 - c0):
+                previous = None
         path = shortest_path(grid[r0:r1, c0:c1], self.plan_visited[r0:r1, c0:c1],
-                             (here[0] - r0, here[1] - c0), target, PLAN_CELL)  # fmt: skip
+                             (here[0] - r0, here[1] - c0), target, PLAN_CELL,
+                             previous=previous)  # fmt: skip
+        self.plan_goal = (int(path[-1][0]) + r0, int(path[-1][1]) + c0) if len(path) else None
         if len(path) == 0:
             return np.zeros(len(PLANNER), np.float32)
         if len(path) == 1:  # standing on the goal cell: the target's own entries say the rest
@@ -215,7 +242,8 @@ class EgoMemory:
 
 def shortest_path(grid: np.ndarray, visited: np.ndarray, start: tuple[int, int],
                   target: tuple[int, int] | None, cell: float, body_radius: float = 0.25,
-                  margin: float = 0.1, reach: float = 0.45) -> np.ndarray:  # fmt: skip
+                  margin: float = 0.1, reach: float = 0.45,
+                  previous: tuple[int, int] | None = None, keep: float = 1.0) -> np.ndarray:  # fmt: skip
     """Cells ``[N, 2]`` (row, col) from ``start`` to the goal over an ``OccupancyMap.grid()``
     with ``cell`` metres per cell; empty when there is no goal or no way there.
 
@@ -223,11 +251,14 @@ def shortest_path(grid: np.ndarray, visited: np.ndarray, start: tuple[int, int],
     ``body_radius + margin`` passable but dear (x5): a body pressed against an obstacle must
     still find a way off it. With a ``target`` the goal is the reachable cell nearest it (the
     path may cross unknown space inside the seen area's bounding box, at x3), if that cell is
-    within ``reach`` of it; if not (a target seen over a partial wall or through a doorway),
+    within ``reach`` of it (one with ``body_radius + margin / 2`` of clearance if any is); if not (a target seen over a partial wall or through a doorway),
     the frontier nearest it by path plus straight-line distance, so the search goes on towards
     it. Without a target, the best frontier: a seen cell next to unknown space, at least 0.9 m
     away by path, more than 0.45 m from a ``visited`` cell, scored by path length minus 2.5 m
-    for a frontier whose 0.9 m surroundings are all unknown (the ``frontier`` searcher's rule)."""
+    for a frontier whose 0.9 m surroundings are all unknown (the ``frontier`` searcher's rule);
+    the ``previous`` goal, if still such a frontier and scored within ``keep`` metres of the best,
+    stays the goal (without it two frontiers of about equal score trade places as the map grows
+    and the body walks back and forth between them)."""
     unknown = grid == OccupancyMap.UNKNOWN
     rows, cols = np.nonzero(~unknown)
     if rows.size == 0:
@@ -243,9 +274,15 @@ def shortest_path(grid: np.ndarray, visited: np.ndarray, start: tuple[int, int],
         cost = np.where(unknown, np.where(box, 3.0 * base, np.inf), base)
         cost[start] = 1.0
         dist, pred = grid_distances(cost, start)
-        nearest, d2 = _nearest_reachable(dist, target, tie_break=0.1)
-        if math.sqrt(d2) * cell <= reach:
-            goal = nearest
+        # A goal the body surely fits on first: a mapped edge can be a few cm off the real one,
+        # and a goal inside that error is pressed against for the rest of the episode.
+        roomy = np.where(clearance >= body_radius + 0.5 * margin, dist, np.inf)
+        for candidates in (roomy, dist):
+            if np.isfinite(candidates).any():
+                nearest, d2 = _nearest_reachable(candidates, target, tie_break=0.1)
+                if math.sqrt(d2) * cell <= reach:
+                    goal = nearest
+                    break
     if goal is None:
         cost = np.where(unknown, np.inf, base)
         dist, pred = grid_distances(cost, start)
@@ -267,6 +304,9 @@ def shortest_path(grid: np.ndarray, visited: np.ndarray, start: tuple[int, int],
             goal = _nearest_reachable(dist, target)[0]  # nothing left to explore: get close
         else:
             goal = np.unravel_index(np.argmin(score), score.shape)
+            if (target is None and previous is not None and frontier[previous]
+                    and score[previous] <= score[goal] + keep):  # fmt: skip
+                goal = previous
     n_cols, node, path = dist.shape[1], int(goal[0]) * dist.shape[1] + int(goal[1]), []
     while node >= 0:
         path.append(divmod(node, n_cols))

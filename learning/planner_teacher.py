@@ -69,10 +69,11 @@ class PlannerTeacher:
         state = np.asarray(info["state"], float)
         memory = self.memory
         memory.observe(obs["depth"][0], obs["mask"], state, self.last_action)
-        known, t_fwd, t_left, t_up, _, p_fwd, p_left, p_len, found = memory.vector
+        known, t_fwd, t_left, t_up, blocked, p_fwd, p_left, p_len, found = memory.vector
         path = (p_fwd, p_left, p_len * 10.0) if found else None
         if known:
-            action = self._approach(state, t_fwd * 5.0, t_left * 5.0, t_up * 2.0, path)
+            action = self._approach(state, t_fwd * 5.0, t_left * 5.0, t_up * 2.0, path,
+                                    blocked=bool(blocked))  # fmt: skip
         else:
             action = self._explore(state, path)
         self.last_action = action.copy()
@@ -85,12 +86,15 @@ class PlannerTeacher:
         return self._command(state, (path[0] * step, path[1] * step), tilt=self.cfg.walk_tilt,
                              pan=self._scan(state))  # fmt: skip
 
-    def _approach(self, state: np.ndarray, forward: float, left: float, up: float, path):
+    def _approach(self, state: np.ndarray, forward: float, left: float, up: float, path,
+                  blocked: bool = False):  # fmt: skip
         distance = math.hypot(forward, left)
         move = None
         if path is not None and path[2] > 0:
             step = min(path[2], self.cfg.stride, max(distance - self.cfg.approach_distance, 0.0))
             move = (path[0] * step, path[1] * step) if step > 0.02 else None
+        elif blocked:  # on the path's last cell and pressed against something: pushing is futile
+            pass
         elif distance > self.cfg.approach_distance:  # on the path's last cell: straight at it
             step = min(self.cfg.stride, distance - self.cfg.approach_distance)
             move = (forward / distance * step, left / distance * step)
