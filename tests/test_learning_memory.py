@@ -168,6 +168,54 @@ def test_without_a_target_the_path_leads_to_a_frontier_not_yet_visited():
     assert len(shortest_path(np.zeros((5, 5), np.int8), visited[:5, :5], (2, 2), None, 0.3)) == 0
 
 
+def test_a_target_by_a_table_corner_is_approached_from_a_cell_the_body_fits_on():
+    from scipy import ndimage
+
+    grid, visited = np.full((40, 40), OccupancyMap.FREE, np.int8), np.zeros((40, 40), bool)
+    grid[10:21, 10:21] = OccupancyMap.OBSTACLE  # a table; the target on its corner
+    clearance = ndimage.distance_transform_edt(grid != OccupancyMap.OBSTACLE) * 0.1
+    goal = tuple(shortest_path(grid, visited, (35, 35), (20, 20), cell=0.1)[-1])
+    assert clearance[goal] >= 0.3 - 1e-9  # body radius 0.25 + half the 0.1 margin
+    assert np.hypot(goal[0] - 20, goal[1] - 20) * 0.1 <= 0.45
+    # a passable cell (clearance over 0.8 radius) nearer the target was there to be chosen
+    passable = np.argwhere(clearance > 0.2)
+    assert (np.hypot(*(passable - 20).T) < np.hypot(goal[0] - 20, goal[1] - 20)).any()
+
+
+def test_an_exploration_goal_is_kept_until_another_frontier_is_a_metre_better():
+    grid, visited = np.full((20, 20), OccupancyMap.FREE, np.int8), np.zeros((20, 20), bool)
+    grid[:, :3] = OccupancyMap.UNKNOWN  # unseen on both sides, alike
+    grid[:, 17:] = OccupancyMap.UNKNOWN
+    left = tuple(shortest_path(grid, visited, (10, 9), None, 0.3)[-1])
+    assert left[1] == 3  # nearer the left
+    # two columns to the right the right frontier is 0.9 m nearer: the goal stays
+    assert shortest_path(grid, visited, (10, 11), None, 0.3)[-1][1] == 16
+    assert tuple(shortest_path(grid, visited, (10, 11), None, 0.3, previous=left)[-1]) == left
+    # three columns: 1.5 m better, so it switches
+    assert shortest_path(grid, visited, (10, 12), None, 0.3, previous=left)[-1][1] == 16
+
+
+def test_sightings_too_near_are_ignored_and_far_ones_kept_as_a_guess():
+    from egoseek.learning.memory import BEYOND_DEPTH_GUESS
+
+    blob = np.zeros((84, 84), bool)
+    blob[40:44, 40:44] = True  # the target at the image centre
+    mask, state = mask_features(blob), np.array([0.0, 0.0, 0.0, 1.65, 0.0, 0.0])
+    memory = EgoMemory(size=16, cell=0.3, planner=True)
+
+    def seen_at(metres: float) -> np.ndarray | None:
+        memory.observe(np.full((84, 84), min(metres / 5.0, 1.0), np.float32), mask, state)
+        return None if memory.target_xyz is None else memory.target_xyz.copy()
+
+    guess = seen_at(9.0)  # beyond the depth's 5 m: along the ray, flagged as a guess
+    assert memory.target_guessed and guess[0] == pytest.approx(BEYOND_DEPTH_GUESS, abs=0.01)
+    assert abs(guess[1]) < 0.1 and memory.vector[0] == 1.0  # straight ahead, "known"
+    located = seen_at(2.0)  # in range: measured, replaces the guess
+    assert not memory.target_guessed and located[0] == pytest.approx(2.0, abs=0.01)
+    assert seen_at(0.3)[0] == pytest.approx(2.0, abs=0.01)  # 0.3 m would have ended the task
+    assert seen_at(9.0)[0] == pytest.approx(2.0, abs=0.01)  # a guess never overrides a measure
+
+
 def test_the_planner_entries_point_along_the_path_in_the_body_frame():
     env = make_env(small_memory_cpu(), seed=0, randomize_height=False, head_height=1.65,
                    height_noise=0.0, placement="no-cabinets")  # fmt: skip
