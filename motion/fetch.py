@@ -9,9 +9,10 @@ ways to follow a plan (``FetchConfig.mode``):
 - ``pursuit``: a turn-then-drive pursuit of the plan's position one step ahead, backing up when
   the point is behind; it ends closer to the plan's positions but with other headings.
 
-Limits (``FetchConfig``): the speed, the turn rate, the head's ranges and the base size are
-assumptions close to the Fetch robot's published figures (Wise et al. 2016: 1.0 m/s top speed,
-a 0.56 m round base, head pan +-90 deg); they were not checked against a real robot here.
+Limits (``FetchConfig``): the speed and the turn rate are the defaults of Fetch's base controller
+(``robot_controllers``' ``DiffDriveBaseController``: 1.0 m/s, 4.5 rad/s); the head's ranges and
+the base size follow the robot's published figures (Wise et al. 2016: a 0.56 m round base, head
+pan +-90 deg). Acceleration limits are not modelled. None was checked against a real robot.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ class FetchConfig:
 
     max_speed: float = 1.0
     """Base speed limit, forward and backward (m/s)."""
-    max_turn_rate: float = 1.5
+    max_turn_rate: float = 4.5
     """Base turn-rate limit (rad/s)."""
     camera_height: float = 1.05
     """The torso telescopes to put the head camera this high (m); the paper's Fetch: 1.05 m."""
