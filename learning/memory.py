@@ -250,9 +250,10 @@ def shortest_path(grid: np.ndarray, visited: np.ndarray, start: tuple[int, int],
     Cells nearer than ``0.8 * body_radius`` to a mapped obstacle are impassable, nearer than
     ``body_radius + margin`` passable but dear (x5): a body pressed against an obstacle must
     still find a way off it. With a ``target`` the goal is the reachable cell nearest it (the
-    path may cross unknown space inside the seen area's bounding box, at x3), if that cell is
-    within ``reach`` of it (one with ``body_radius + margin / 2`` of clearance if any is); if not (a target seen over a partial wall or through a doorway),
-    the frontier nearest it by path plus straight-line distance, so the search goes on towards
+    path may cross unknown space inside the seen area's bounding box, at x3; a cell with
+    ``body_radius + margin / 2`` of clearance if one is in reach), if that cell is within
+    ``reach`` of it; if not (a target seen over a partial wall or through a doorway), the
+    frontier nearest it by path plus straight-line distance, so the search goes on towards
     it. Without a target, the best frontier: a seen cell next to unknown space, at least 0.9 m
     away by path, more than 0.45 m from a ``visited`` cell, scored by path length minus 2.5 m
     for a frontier whose 0.9 m surroundings are all unknown (the ``frontier`` searcher's rule);
