@@ -93,9 +93,8 @@ class PlannerTeacher:
         if path is not None and path[2] > 0:
             step = min(path[2], self.cfg.stride, max(distance - self.cfg.approach_distance, 0.0))
             move = (path[0] * step, path[1] * step) if step > 0.02 else None
-        elif blocked:  # on the path's last cell and pressed against something: pushing is futile
-            pass
-        elif distance > self.cfg.approach_distance:  # on the path's last cell: straight at it
+        elif distance > self.cfg.approach_distance and not blocked:
+            # on the path's last cell: straight at it, unless pressed against something there
             step = min(self.cfg.stride, distance - self.cfg.approach_distance)
             move = (forward / distance * step, left / distance * step)
         bearing = math.atan2(left, forward)

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .baselines import TEACHERS, NoisyPolicy, RandomPolicy, make_teacher
+from .baselines import MAX_STEP, TEACHERS, NoisyPolicy, RandomPolicy, _wrap, make_teacher
 
 POLICY_FORMAT = "egoseek-policy/1"
 DEFAULT_POLICY = Path(__file__).parent / "policies" / "default.pt"
@@ -182,12 +182,10 @@ class LearnedPolicy:
 def executed_action(previous: np.ndarray, state: np.ndarray) -> np.ndarray:
     """The normalised action ``[dx, dy, dyaw, dtilt, dpan]`` that moves the abstract body from
     state ``previous`` to ``state`` (``[x, y, yaw, height, tilt, pan]``), clipped to [-1, 1]."""
-    from .baselines import MAX_STEP
-
     previous, state = np.asarray(previous, np.float64), np.asarray(state, np.float64)
     dx, dy = state[:2] - previous[:2]
     c, s = math.cos(previous[2]), math.sin(previous[2])
-    dyaw = (state[2] - previous[2] + math.pi) % (2 * math.pi) - math.pi
+    dyaw = _wrap(state[2] - previous[2])
     delta = np.array([c * dx + s * dy, -s * dx + c * dy, dyaw, *(state[4:6] - previous[4:6])])
     return np.clip(delta / MAX_STEP, -1.0, 1.0).astype(np.float32)
 
