@@ -21,7 +21,7 @@ tilt up positive."""
 BENCH_RENDER_EXAMPLES = """examples:
   egoseek bench render              # a table
   egoseek bench render --json       # {"fps_single": .., "fps_batched": .., "trimesh_fps_single": .., "ratio": ..}
-  egoseek bench render --json --no-robust   # the same with Embree's non-robust traversal (leaks)
+  egoseek bench render --json --caster embreex   # our camera on embreex's one-ray robust path
 
 Runs on one core (the process is pinned with sched_setaffinity; Embree's ray queries run on the
 calling thread, its thread pool only builds the BVH, outside the timed loops)."""
@@ -75,10 +75,12 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     b_render.add_argument("--repeats", type=int, default=7, help="rounds; the best counts")
     b_render.add_argument("--batch", type=int, default=16, help="cameras per batched call")
     b_render.add_argument(
-        "--no-robust",
-        action="store_true",
-        help="our camera with Embree's non-robust traversal (faster; rays can leak through edges: "
-        "reports the pixels that differ from the robust camera)",
+        "--caster",
+        choices=("auto", "packets", "embreex"),
+        default="auto",
+        help="our camera's ray caster: 16-ray packets from numba (auto where they run) or "
+        "embreex's one robust ray per pixel; either way the run counts the pixels that differ "
+        "from an embreex camera",
     )
     b_render.add_argument("--json", action="store_true", help="print JSON")
     b_render.set_defaults(func=_guarded(cmd_bench_render))
@@ -260,7 +262,7 @@ def cmd_bench_render(args: argparse.Namespace) -> int:
     target = _bench_target()
     target_pose = np.eye(4)
     target_pose[:3, 3] = _bench_target_position(scene)
-    cam = DepthCamera(scene.mesh, target, robust=not args.no_robust)
+    cam = DepthCamera(scene.mesh, target, caster=args.caster)
     t0 = time.perf_counter()
     cam.set_target(target, target_pose)
     set_target_ms = (time.perf_counter() - t0) * 1e3
@@ -296,7 +298,7 @@ def cmd_bench_render(args: argparse.Namespace) -> int:
         "fps_batched": round(fps_batched, 1),
         "trimesh_fps_single": round(trimesh_fps, 1),
         "ratio": ratio("single"),
-        "robust": cam.robust,
+        "caster": cam.caster,
         "embreex_floor_fps": round(best["floor"], 1),
         "cast_only_fps": round(best["cast_only"], 1),
         "cast_only_ratio": ratio("cast_only"),
@@ -309,11 +311,11 @@ def cmd_bench_render(args: argparse.Namespace) -> int:
         "repeats": args.repeats,
         "cpu": pinned,
     }
-    if not cam.robust:  # what the speed costs: pixels the robust camera renders differently
-        robust = DepthCamera(scene.mesh, target)
-        robust.set_target(target, target_pose)
-        result["pixels_differing_from_robust"] = int(sum(_differing(cam, robust, p) for p in poses))
-        result["pixels_compared"] = len(poses) * cam.pixels
+    # correctness beside the speed: pixels a robust one-ray-per-pixel camera renders otherwise
+    robust = DepthCamera(scene.mesh, target, caster="embreex")
+    robust.set_target(target, target_pose)
+    result["pixels_differing_from_robust"] = int(sum(_differing(cam, robust, p) for p in poses))
+    result["pixels_compared"] = len(poses) * cam.pixels
     _print_result(result, args.json, "render (frames/s, one core)")
     return 0
 
@@ -342,12 +344,15 @@ def _embreex_floor(cam):
 
     far = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
     far.apply_translation((1e4, 1e4, 1e4))
-    return _cast_only(DepthCamera(far, width=cam.width, height=cam.height, fov_deg=cam.fov_deg))
+    far_cam = DepthCamera(
+        far, width=cam.width, height=cam.height, fov_deg=cam.fov_deg, caster="embreex"
+    )
+    return _cast_only(far_cam)
 
 
 def _cast_only(cam):
     """The one embreex call a frame makes into the scene, on the same rays, and nothing else:
-    the ceiling of any renderer that casts every pixel once with embreex (robust as ``cam``)."""
+    the ceiling of any renderer that casts every pixel once with embreex (one robust ray each)."""
     limit = cam._ray_limit
 
     def run(poses) -> None:

@@ -13,7 +13,11 @@ Camera model (docs/contracts.md):
   depth stops at ``max_depth``, the mask does not (a segmentation camera sees a far target).
 
 The scene and the target are two Embree scenes. The static scene's BVH is built once; a frame
-casts every pixel's ray into it with Embree's cheapest query (distance only). The target's own
+casts every pixel's ray into it for its distance only, in 4x4-pixel packets of Embree's fast
+traversal (``sim/embree_packets.py``; the few pixels where a ray may have slipped through an edge
+are re-cast robustly, so frames equal robust one-ray casts), or with ``caster="embreex"`` one
+robust ray at a time through embreex (the path where numba or Embree's library is missing). The
+target's own
 small scene is rebuilt by ``set_target`` (about a millisecond) and a frame casts into it
 only the rays of the pixels its bounding box covers on screen, with the scene's hit distance as
 their limit: a pixel belongs to the target when the target is hit nearer than the scene (beyond
@@ -25,11 +29,14 @@ geometry ids, was slower: embreex's per-ray output arrays cost more than the sec
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import trimesh
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
+
+from egoseek.sim import embree_packets
 
 _F32 = np.float32
 _FAR = 1e4  # m: "any distance" for target rays beyond the depth range
@@ -86,9 +93,9 @@ class DepthCamera:
     >>> cam.set_target(cam.target_mesh, transform)        # once per episode
     >>> depth, mask = cam.render(camera_pose_from_state(state))
 
-    ``robust`` keeps Embree's robust traversal on (as trimesh does). Without it rays are about 20%
-    faster but leak through shared triangle edges: a wall seen head-on showed 2 pixels of its
-    back face in 7,056 (tests/test_sim_render.py would catch it).
+    ``caster``: ``"packets"`` (16-ray packets from a numba loop, leaks re-cast robustly; about
+    1.5x faster), ``"embreex"`` (one robust embreex ray per pixel, as trimesh casts), or
+    ``"auto"``: packets where they can run here, else embreex with a warning saying why.
     """
 
     def __init__(
@@ -99,7 +106,7 @@ class DepthCamera:
         height: int = 84,
         fov_deg: float = 90.0,
         max_depth: float = 5.0,
-        robust: bool = True,
+        caster: str = "auto",
     ) -> None:
         if width < 1 or height < 1:
             raise ValueError(f"image size must be positive, got {width}x{height}")
@@ -110,7 +117,20 @@ class DepthCamera:
         self.scene_mesh = _as_mesh(scene_mesh, "scene mesh")
         self.width, self.height = int(width), int(height)
         self.fov_deg, self.max_depth = float(fov_deg), float(max_depth)
-        self.robust = bool(robust)
+        if caster not in ("auto", "packets", "embreex"):
+            raise ValueError(f"caster must be 'auto', 'packets' or 'embreex', got {caster!r}")
+        if caster != "embreex":
+            why = embree_packets.unavailable()
+            if why and caster == "packets":
+                raise RuntimeError(
+                    f"the packet caster cannot run here ({why}); use caster='embreex'"
+                )
+            if why:
+                warnings.warn(
+                    f"depth camera: packet caster unavailable ({why}); using embreex", stacklevel=2
+                )
+            caster = "embreex" if why else "packets"
+        self.caster = caster
         dirs, cosines = camera_rays(self.width, self.height, self.fov_deg)
         self._dirs_cam = dirs.astype(_F32)  # [P, 3]
         # cast each ray just far enough to reach the max_depth plane (z-depth clipping), and
@@ -119,7 +139,14 @@ class DepthCamera:
         self._depth_scale = (cosines / self.max_depth).astype(_F32)
         self._tiled: tuple = (0, None, None)
         self._focal = (self.width / 2.0) / np.tan(np.radians(self.fov_deg) / 2.0)
+        # the robust embreex scene serves the embreex caster and the packets' re-casts
         self._scene = self._embree_scene(scene_mesh.vertices, scene_mesh.faces)
+        self._packets = None
+        if self.caster == "packets":
+            self._packets = embree_packets.PacketCamera(
+                scene_mesh.vertices, scene_mesh.faces, self._dirs_cam, self._ray_limit,
+                self.width, self.height,
+            )  # fmt: skip
         self.target_mesh: trimesh.Trimesh | None = None
         self.target_transform = np.eye(4)
         self._target_scene = None
@@ -132,7 +159,7 @@ class DepthCamera:
         self.set_target(target_mesh, np.eye(4))
 
     def _embree_scene(self, vertices: np.ndarray, faces: np.ndarray):
-        scene = rtcore_scene.EmbreeScene(robust=self.robust)
+        scene = rtcore_scene.EmbreeScene(robust=True)
         TriangleMesh(
             scene,
             np.ascontiguousarray(vertices, dtype=_F32),
@@ -172,6 +199,13 @@ class DepthCamera:
         origins = np.repeat(poses[:, :3, 3].astype(_F32), self.pixels, axis=0)
         return origins, dirs
 
+    def rays_at(self, poses: np.ndarray, rays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Origins and directions ``[K, 3]`` of the flat ray indices ``rays`` (as ``world_rays``)."""
+        cameras, pixels = np.divmod(rays, self.pixels)
+        rotations = poses[cameras, :3, :3].astype(_F32)
+        dirs = np.einsum("kij,kj->ki", rotations, self._dirs_cam[pixels])
+        return poses[cameras, :3, 3].astype(_F32), dirs
+
     def _per_ray(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """The ray limits and depth scales for ``n`` cameras (cached: batches repeat sizes)."""
         if self._tiled[0] != n:
@@ -191,13 +225,15 @@ class DepthCamera:
         if not np.all(np.isfinite(poses)):
             raise ValueError("camera poses must be finite (got NaN or inf)")
         n = poses.shape[0]
-        origins, dirs = self.world_rays(poses)
         limit, scale = self._per_ray(n)
-        # embreex writes the hit distances into the limits array it is given: pass a copy
-        distance = self._scene.run(origins, dirs, dists=limit.copy(), query="DISTANCE")
+        if self._packets is not None:
+            distance = self._packets.distances(poses)
+        else:
+            origins, dirs = self.world_rays(poses)
+            distance = self._robust_cast(origins, dirs, limit)
         mask = np.zeros(n * self.pixels, np.uint8)
         if self._target_scene is not None:
-            self._add_target(poses, origins, dirs, distance, limit, mask)
+            self._add_target(poses, distance, limit, mask)
         nothing = distance >= limit  # the ray reached the max_depth plane without a hit
         depth = distance * scale
         np.minimum(depth, _F32(1.0), out=depth)
@@ -205,25 +241,27 @@ class DepthCamera:
         shape = (n, self.height, self.width)
         return depth.reshape(shape), mask.reshape(shape)
 
-    def _add_target(self, poses, origins, dirs, distance, limit, mask) -> None:
+    def _robust_cast(self, origins, dirs, limit, scene=None) -> np.ndarray:
+        """Hit distances (``limit`` where none) by robust embreex rays into ``scene``."""
+        # embreex writes the hit distances into the limits array it is given: pass a copy
+        scene = self._scene if scene is None else scene
+        return scene.run(origins, dirs, dists=limit.copy(), query="DISTANCE")
+
+    def _add_target(self, poses, distance, limit, mask) -> None:
         """Cast the target's candidate rays; write its pixels into ``mask`` and, within range,
         its distances into ``distance`` (both in place)."""
         rays = self._target_rays(poses)
         if not rays.size:
             return
+        origins, dirs = self.rays_at(poses, rays)
         scene_hit, in_range = distance[rays], limit[rays]
         # where the scene has nothing within range, the target may still be seen further away
         reach = np.where(scene_hit >= in_range, _F32(_FAR), scene_hit)
-        hit = self._target_scene.run(
-            origins[rays], dirs[rays], dists=reach.copy(), query="DISTANCE"
-        )
+        hit = self._robust_cast(origins, dirs, reach, self._target_scene)
         seen = hit < reach
         far = np.flatnonzero(seen & (hit >= in_range))
         if far.size:  # beyond range: seen only if no scene surface lies between
-            rays_far = rays[far]
-            blocker = self._scene.run(
-                origins[rays_far], dirs[rays_far], dists=hit[far].copy(), query="DISTANCE"
-            )
+            blocker = self._robust_cast(origins[far], dirs[far], hit[far])
             seen[far[blocker < hit[far]]] = False
         mask[rays[seen]] = 1
         near = seen & (hit < in_range)
