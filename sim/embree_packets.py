@@ -175,6 +175,7 @@ def _compile():
 
 
 _kernels: tuple | None = None
+_probe: str | None = None  # "" once the probe frame passed, else why it failed
 _devices: dict[int, int] = {}
 
 
@@ -187,12 +188,23 @@ def kernels() -> tuple:
 
 
 def unavailable() -> str | None:
-    """Why the packet path cannot run here (``None`` when it can)."""
-    try:
-        kernels()
-    except (ImportError, OSError, AttributeError) as error:
-        return f"{type(error).__name__}: {error}"
-    return None
+    """Why the packet path cannot run here (``None`` when it can). The first call compiles (or
+    loads from numba's cache) the kernels and casts one tiny frame with each of them."""
+    global _probe
+    if _probe is None:
+        try:
+            square = np.array([[1, -1, -1], [1, 1, -1], [1, 1, 1], [1, -1, 1]], np.float32)
+            dirs = np.tile([[1.0, 0.0, 0.0]], (16, 1))
+            camera = PacketCamera(square, [[0, 1, 2], [0, 2, 3]], dirs, np.full(16, 2.0), 4, 4)
+            hits = camera.distances(np.eye(4)[None])
+            if not np.allclose(hits, 1.0):
+                raise RuntimeError(
+                    f"a probe frame read {hits.min():.3f}-{hits.max():.3f} m, not 1 m"
+                )
+            _probe = ""
+        except Exception as error:  # any failure means: use embreex instead
+            _probe = f"{type(error).__name__}: {error}"
+    return _probe or None
 
 
 def _device() -> int:

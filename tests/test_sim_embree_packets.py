@@ -70,3 +70,14 @@ def test_home_frames_equal_the_robust_embreex_camera(size):
 def test_a_caster_that_does_not_exist_is_named():
     with pytest.raises(ValueError, match="caster must be"):
         DepthCamera(head_on_wall(), caster="optix")
+
+
+def test_where_packets_cannot_run_auto_falls_back_to_embreex_and_says_why(monkeypatch):
+    monkeypatch.setattr(embree_packets, "_probe", "OSError: no libembree4 (a test's reason)")
+    with pytest.warns(UserWarning, match="a test's reason"):
+        cam = DepthCamera(head_on_wall())
+    assert cam.caster == "embreex"
+    depth, _ = cam.render(camera_pose_from_state([0, 0, 0, 1.0, 0, 0]))
+    np.testing.assert_allclose(depth, 2.0 / cam.max_depth, atol=1e-5)
+    with pytest.raises(RuntimeError, match="a test's reason.*caster='embreex'"):
+        DepthCamera(head_on_wall(), caster="packets")
