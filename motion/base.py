@@ -137,6 +137,7 @@ class MotionGenerator(ABC):
     camera_height: float = 1.5  # nominal camera height above the floor
     foot_names: tuple[str, ...] = ()  # names of the contact points, order of chunk.contacts
     holonomic: bool = True  # can step sideways; False: plans for it should not either
+    max_speed: float = math.inf  # m/s: the root's speed limit (abstract:body's forward step)
 
     @abstractmethod
     def reset(self, state: np.ndarray) -> None:

@@ -134,6 +134,7 @@ class BipedGenerator(MotionGenerator):
         c = self.config = BipedConfig(**config)
         h = c.height
         self.footprint_radius = c.footprint_radius
+        self.max_speed = c.max_speed
         self.hip_height = 0.530 * h
         self.thigh = (0.530 - 0.285) * h
         self.shin = (0.285 - 0.039) * h

@@ -98,7 +98,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     ev.add_argument(
         "--baselines",
         default="1-step:3,1-step:10,noisy,abstract",
-        help="comma-separated from 1-step:N, noisy, abstract; '' for none",
+        help="comma-separated from 1-step:N, noisy, abstract, abstract:body (the abstract model "
+        "given the character's body: footprint, speed, side-steps); '' for none",
     )
     ev.add_argument("--episodes", type=int, default=20, help="episodes per method (20)")
     ev.add_argument("--seed", type=int, default=1000, help="first scenario seed (held-out: 1000)")
@@ -188,6 +189,7 @@ def cmd_eval_fullbody(args: argparse.Namespace) -> int:
 
     from .base import GENERATORS, make_generator
     from .evaluate import (
+        abstract_body,
         figure7,
         markdown_table,
         parse_method,
@@ -223,13 +225,21 @@ def cmd_eval_fullbody(args: argparse.Namespace) -> int:
             policies["noisy"] = load_policy(f"noisy{inner}", seed=args.seed)
     except (PolicyError, PFNNWeightsError, ValueError) as exc:
         raise CliError(str(exc)) from None
-    env = SearchEnv(
-        scene=_scene_arg(args.scene),
-        placement=args.placement,
-        randomize_height=False,
-        height_noise=0.0,
-        max_steps=args.max_steps,
-    )
+
+    def search_env(agent_config=None) -> SearchEnv:
+        return SearchEnv(
+            scene=_scene_arg(args.scene),
+            placement=args.placement,
+            randomize_height=False,
+            height_noise=0.0,
+            max_steps=args.max_steps,
+            agent_config=agent_config,
+        )
+
+    env = search_env()
+    body_envs = {  # abstract:body: the abstract model given each character's body
+        c: search_env(abstract_body(generators[c])) for c in characters
+    } if "abstract:body" in methods else {}  # fmt: skip
     seeds = range(args.seed, args.seed + args.episodes)
     jobs = [(c, m) for c in characters for m in methods]
     results = []
@@ -241,7 +251,9 @@ def cmd_eval_fullbody(args: argparse.Namespace) -> int:
                 gen = generators[character]
                 env.head_height = gen.camera_height  # every method at the character's height
                 if config is None:
-                    result = run_abstract_episode(env, policies[kind], seed, args.max_steps)
+                    on = body_envs[character] if method == "abstract:body" else env
+                    on.head_height = gen.camera_height
+                    result = run_abstract_episode(on, policies[kind], seed, args.max_steps, method)
                     result.character = character
                 else:
                     sidesteps = {"yes": True, "no": False}.get(args.sidesteps)  # auto: None

@@ -8,7 +8,10 @@ Methods, as strings (``parse_method``):
 - ``noisy``: noisy search: the trained policy while the target is visible, uniformly random
   actions otherwise (learning's ``noisy`` policy), one action executed per query (``1-step:1``);
 - ``abstract``: the policy on the abstract model alone (SearchEnv) at the character's camera
-  height, the reference the full-body character is compared with.
+  height, the reference the full-body character is compared with;
+- ``abstract:body``: the same with the character's body on the abstract model
+  (``abstract_body``): its footprint radius, its speed limit over one step, no side-steps where
+  it cannot make them. What the body costs, apart from what replanning and the generator cost.
 
 An episode uses SearchEnv's scenario (scene, target, start; fixed height, no vertical noise), so
 every method meets the same ones. A step counts once the character executed it; the episode
@@ -21,11 +24,11 @@ the character's footprint would have entered furniture.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from .base import MotionGenerator
+from .base import STEP_DT, MotionGenerator
 from .replanner import (
     Replanner,
     ReplannerConfig,
@@ -69,11 +72,13 @@ def parse_method(text: str, T: int) -> tuple[str, ReplannerConfig | None]:
             )
         if name == "noisy" and not arg:
             return "noisy", ReplannerConfig(T=1, M=1, method="1-step", one_step_horizon=1)
-        if name == "abstract" and not arg:
+        if name == "abstract" and arg in ("", "body"):
             return "policy", None
     except ValueError:
         pass
-    raise ValueError(f"unknown method {text!r}: use ours:M, 1-step:N, noisy or abstract")
+    raise ValueError(
+        f"unknown method {text!r}: use ours:M, 1-step:N, noisy, abstract or abstract:body"
+    )
 
 
 def spl_term(success: bool, shortest: float, walked: float) -> float:
@@ -139,7 +144,23 @@ def run_episode(
     )  # fmt: skip
 
 
-def run_abstract_episode(env, policy, seed: int, max_steps: int = 100) -> FullBodyResult:
+def abstract_body(generator: MotionGenerator, base=None):
+    """``sim.agent.AgentConfig`` of the abstract model given ``generator``'s body: the larger
+    of the two radii, the forward/backward step cut to the body's speed over one step, and no
+    side-step for a body that cannot make one (``holonomic`` False)."""
+    from egoseek.sim.agent import AgentConfig
+
+    base = base or AgentConfig()
+    forward, lateral, *rest = base.max_step
+    forward = min(forward, generator.max_speed * STEP_DT)
+    lateral = lateral if generator.holonomic else 0.0
+    radius = max(base.radius, generator.footprint_radius)
+    return replace(base, radius=radius, max_step=(forward, lateral, *rest))
+
+
+def run_abstract_episode(
+    env, policy, seed: int, max_steps: int = 100, method: str = "abstract"
+) -> FullBodyResult:
     """The policy on the abstract model alone, scored like the full-body episodes."""
     obs, info = env.reset(seed=seed)
     policy.reset(info)
@@ -152,7 +173,7 @@ def run_abstract_episode(env, policy, seed: int, max_steps: int = 100) -> FullBo
     success = bool(info["success"])
     shortest, walked = float(info["shortest_path"]), float(info["path_length"])
     return FullBodyResult(
-        "abstract", "abstract", seed, success, steps, spl_term(success, shortest, walked),
+        method, "abstract", seed, success, steps, spl_term(success, shortest, walked),
         steps, 0, 0, walked, shortest, steps,
     )  # fmt: skip
 

@@ -95,6 +95,7 @@ class FetchGenerator(MotionGenerator):
         if self.config.mode not in ("direct", "pursuit"):
             raise ValueError(f"fetch mode must be 'direct' or 'pursuit'; got {self.config.mode!r}")
         self.footprint_radius = self.config.footprint_radius
+        self.max_speed = self.config.max_speed
         self.camera_height = self.config.camera_height
         rest = _rest_positions()
         camera = self.joint_names.index("camera")

@@ -7,7 +7,9 @@ import json
 import pytest
 
 from egoseek.cli import main
-from egoseek.motion.evaluate import parse_method, spl_term
+from egoseek.motion.base import make_generator
+from egoseek.motion.evaluate import abstract_body, parse_method, spl_term
+from egoseek.sim.agent import AgentConfig
 
 
 def test_eval_fullbody_writes_results_table_and_figure(tmp_path, capsys):
@@ -57,6 +59,7 @@ def test_methods_and_spl():
     assert parse_method("1-step:10", 10)[1].one_step_horizon == 10
     assert parse_method("noisy", 10)[0] == "noisy"
     assert parse_method("abstract", 10)[1] is None
+    assert parse_method("abstract:body", 10)[1] is None
     assert spl_term(True, 2.0, 4.0) == 0.5 and spl_term(False, 2.0, 2.0) == 0.0
     assert spl_term(True, 2.0, 1.0) == 1.0
 
@@ -81,3 +84,26 @@ def test_eval_fullbody_options_reach_the_episodes(tmp_path):
         assert saved["args"]["sidesteps"] == ("yes" if "yes" in extra else "auto")
         runs[" ".join(extra)] = saved["episodes"][0]
     assert len({json.dumps(r, sort_keys=True) for r in runs.values()}) == 3, runs
+
+
+def test_abstract_body_gives_the_abstract_model_the_characters_limits():
+    base = AgentConfig()
+    fetch = abstract_body(make_generator("fetch"), base)
+    assert fetch.radius == 0.28  # fetch's round base is wider than the 0.25 m cylinder
+    assert fetch.max_step[:2] == (0.15, 0.0)  # 1.0 m/s over a 0.15 s step, no side-steps
+    assert fetch.max_step[2:] == base.max_step[2:]  # turns and the head as the policy's
+    biped = abstract_body(make_generator("biped"), base)
+    assert biped.max_step == base.max_step and biped.radius == base.radius  # 1.6 m/s > 1.33
+
+
+def test_eval_fullbody_abstract_body_runs_the_slower_body(tmp_path):
+    out = tmp_path / "body"
+    args = ["eval-fullbody", "--policy", "frontier", "--character", "fetch", "--M", "1"]
+    args += ["--baselines", "abstract,abstract:body", "--episodes", "1", "--max-steps", "40"]
+    assert main([*args, "--out", str(out)]) == 0
+    episodes = {e["method"]: e for e in json.loads((out / "results.json").read_text())["episodes"]}
+    assert episodes["abstract:body"]["character"] == "fetch"
+    free, body = episodes["abstract"], episodes["abstract:body"]
+    # the same scenario and policy; the body walks at most 0.15 m a step, the free model 0.2
+    assert body["path_length"] <= 0.15 * body["steps"] + 1e-6
+    assert free["path_length"] != body["path_length"]  # the body changed what was walked
