@@ -5,9 +5,10 @@ is traced as packets of 4x4 neighbouring pixels (``rtcIntersect16``, called on t
 embreex ships) with Embree's non-robust traversal, about 1.5x faster for the same rays. Non-robust
 traversal can let a ray slip through the edge two triangles share; such a ray reads farther than
 its neighbours on both sides, which a surface cannot do (a plane's z-depth is convex along any
-image line: 1/z is affine in the pixel coordinates). the ``suspects`` kernel finds those strict
-local maxima of z-depth along a row or a column, and the camera re-casts them robustly, so frames
-equal the robust ones (``egoseek bench render`` counts the pixels that differ on every run).
+image line: 1/z is affine in the pixel coordinates). The ``suspects`` kernel finds those strict
+local maxima of z-depth along a row or a column, and ``recast`` casts them again one at a time
+with robust traversal, so frames equal robust ones (``egoseek bench render`` counts the pixels
+that differ on every run; ``tests/test_sim_embree_packets.py`` checks a wall that leaks).
 
 The loop is compiled once per machine (numba's cache); the Embree entry point is passed to it as
 an argument, which is what lets numba cache it.
@@ -189,7 +190,7 @@ def kernels() -> tuple:
 
 def unavailable() -> str | None:
     """Why the packet path cannot run here (``None`` when it can). The first call compiles (or
-    loads from numba's cache) the kernels and casts one tiny frame with each of them."""
+    loads from numba's cache) the kernels and casts one tiny frame through them."""
     global _probe
     if _probe is None:
         try:
