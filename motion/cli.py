@@ -99,7 +99,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         "--baselines",
         default="1-step:3,1-step:10,noisy,abstract",
         help="comma-separated from 1-step:N, noisy, abstract, abstract:body (the abstract model "
-        "given the character's body: footprint, speed, side-steps); '' for none",
+        "given the character's body: its footprint, speed and side-steps; or some of them, "
+        "abstract:footprint+speed); '' for none",
     )
     ev.add_argument("--episodes", type=int, default=20, help="episodes per method (20)")
     ev.add_argument("--seed", type=int, default=1000, help="first scenario seed (held-out: 1000)")
@@ -190,6 +191,7 @@ def cmd_eval_fullbody(args: argparse.Namespace) -> int:
     from .base import GENERATORS, make_generator
     from .evaluate import (
         abstract_body,
+        body_limits,
         figure7,
         markdown_table,
         parse_method,
@@ -237,9 +239,10 @@ def cmd_eval_fullbody(args: argparse.Namespace) -> int:
         )
 
     env = search_env()
-    body_envs = {  # abstract:body: the abstract model given each character's body
-        c: search_env(abstract_body(generators[c])) for c in characters
-    } if "abstract:body" in methods else {}  # fmt: skip
+    body_envs = {  # abstract:LIMITS: the abstract model given each character's body (limits)
+        (c, m): search_env(abstract_body(generators[c], limits=body_limits(m.partition(":")[2])))
+        for c in characters for m in methods if m.startswith("abstract:")
+    }  # fmt: skip
     seeds = range(args.seed, args.seed + args.episodes)
     jobs = [(c, m) for c in characters for m in methods]
     results = []
@@ -251,7 +254,7 @@ def cmd_eval_fullbody(args: argparse.Namespace) -> int:
                 gen = generators[character]
                 env.head_height = gen.camera_height  # every method at the character's height
                 if config is None:
-                    on = body_envs[character] if method == "abstract:body" else env
+                    on = body_envs.get((character, method), env)
                     on.head_height = gen.camera_height
                     result = run_abstract_episode(on, policies[kind], seed, args.max_steps, method)
                     result.character = character

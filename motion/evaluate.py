@@ -12,6 +12,8 @@ Methods, as strings (``parse_method``):
 - ``abstract:body``: the same with the character's body on the abstract model
   (``abstract_body``): its footprint radius, its speed limit over one step, no side-steps where
   it cannot make them. What the body costs, apart from what replanning and the generator cost.
+  One limit or a few: ``abstract:footprint``, ``abstract:speed``, ``abstract:sidesteps``,
+  joined by ``+`` (``abstract:footprint+speed``).
 
 An episode uses SearchEnv's scenario (scene, target, start; fixed height, no vertical noise), so
 every method meets the same ones. A step counts once the character executed it; the episode
@@ -72,12 +74,13 @@ def parse_method(text: str, T: int) -> tuple[str, ReplannerConfig | None]:
             )
         if name == "noisy" and not arg:
             return "noisy", ReplannerConfig(T=1, M=1, method="1-step", one_step_horizon=1)
-        if name == "abstract" and arg in ("", "body"):
+        if name == "abstract" and (not arg or body_limits(arg)):
             return "policy", None
     except ValueError:
         pass
     raise ValueError(
-        f"unknown method {text!r}: use ours:M, 1-step:N, noisy, abstract or abstract:body"
+        f"unknown method {text!r}: use ours:M, 1-step:N, noisy, abstract or abstract:LIMITS "
+        f"(body, or {'+'.join(BODY_LIMITS)} or some of them)"
     )
 
 
@@ -144,17 +147,31 @@ def run_episode(
     )  # fmt: skip
 
 
-def abstract_body(generator: MotionGenerator, base=None):
-    """``sim.agent.AgentConfig`` of the abstract model given ``generator``'s body: the larger
-    of the two radii, the forward/backward step cut to the body's speed over one step, and no
-    side-step for a body that cannot make one (``holonomic`` False)."""
+BODY_LIMITS = ("footprint", "speed", "sidesteps")
+
+
+def body_limits(text: str) -> tuple[str, ...]:
+    """``"body"`` -> every limit; ``"footprint+speed"`` -> those; anything else -> ()."""
+    if text == "body":
+        return BODY_LIMITS
+    parts = tuple(text.split("+"))
+    return parts if parts and all(p in BODY_LIMITS for p in parts) else ()
+
+
+def abstract_body(generator: MotionGenerator, base=None, limits=BODY_LIMITS):
+    """``sim.agent.AgentConfig`` of the abstract model given ``generator``'s body, each of
+    ``limits``: ``footprint``, the larger of the two radii; ``speed``, the forward/backward
+    step cut to the body's speed over one step; ``sidesteps``, none for a body that cannot make
+    them (``holonomic`` False)."""
     from egoseek.sim.agent import AgentConfig
 
     base = base or AgentConfig()
     forward, lateral, *rest = base.max_step
-    forward = min(forward, generator.max_speed * STEP_DT)
-    lateral = lateral if generator.holonomic else 0.0
-    radius = max(base.radius, generator.footprint_radius)
+    if "speed" in limits:
+        forward = min(forward, generator.max_speed * STEP_DT)
+    if "sidesteps" in limits and not generator.holonomic:
+        lateral = 0.0
+    radius = max(base.radius, generator.footprint_radius) if "footprint" in limits else base.radius
     return replace(base, radius=radius, max_step=(forward, lateral, *rest))
 
 

@@ -60,6 +60,9 @@ def test_methods_and_spl():
     assert parse_method("noisy", 10)[0] == "noisy"
     assert parse_method("abstract", 10)[1] is None
     assert parse_method("abstract:body", 10)[1] is None
+    assert parse_method("abstract:footprint+speed", 10)[1] is None
+    with pytest.raises(ValueError, match="abstract:LIMITS"):
+        parse_method("abstract:wings", 10)
     assert spl_term(True, 2.0, 4.0) == 0.5 and spl_term(False, 2.0, 2.0) == 0.0
     assert spl_term(True, 2.0, 1.0) == 1.0
 
@@ -92,6 +95,8 @@ def test_abstract_body_gives_the_abstract_model_the_characters_limits():
     assert fetch.radius == 0.28  # fetch's round base is wider than the 0.25 m cylinder
     assert fetch.max_step[:2] == (0.15, 0.0)  # 1.0 m/s over a 0.15 s step, no side-steps
     assert fetch.max_step[2:] == base.max_step[2:]  # turns and the head as the policy's
+    only = abstract_body(make_generator("fetch"), base, limits=("footprint", "speed"))
+    assert only.radius == 0.28 and only.max_step[:2] == (0.15, base.max_step[1])
     biped = abstract_body(make_generator("biped"), base)
     assert biped.max_step == base.max_step and biped.radius == base.radius  # 1.6 m/s > 1.33
 
