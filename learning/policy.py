@@ -148,7 +148,9 @@ class LearnedPolicy:
         the full-body loop, a robot): take the last action to be what the body did between the
         last two calls' states, not what was asked. Fetch cannot side-step and a gait lags its
         plan, so comparing the asked move with odometry would report blocked moves that were
-        not, and map obstacles where there are none."""
+        not, and map obstacles where there are none. ``info["blocked"]`` (the replanner's
+        bumper: the body has not moved for a few cycles although asked to) keeps the asked move
+        instead, so the memory marks the obstacle ahead as the abstract agent's would."""
         memory = None
         if self.memory is not None:
             if info is None or "state" not in info:
@@ -157,7 +159,8 @@ class LearnedPolicy:
                     "info={'state': [x, y, yaw, height, tilt, pan]} to act()"
                 )
             state = np.asarray(info["state"], np.float64)
-            if info.get("action_from_odometry") and self.last_state is not None:
+            from_odometry = info.get("action_from_odometry") and not info.get("blocked")
+            if from_odometry and self.last_state is not None:
                 self.last_action = executed_action(self.last_state, state)
             packed = self.memory.observe(obs["depth"][0], obs["mask"], state, self.last_action)
             self.last_state = state.copy()

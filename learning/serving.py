@@ -62,6 +62,8 @@ class PolicyServer:
             )
         # the graph's body is a character or a robot, not the abstract agent (LearnedPolicy.prepare)
         info = {"state": state, "action_from_odometry": True} if state.size else None
+        if info is not None and req.blocked:
+            info["blocked"] = True
         policy = self._served_policy(int(req.episode), req.imagine)
         return ActReply(action=self._act(obs, bool(req.deterministic), info, policy))
 

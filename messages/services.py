@@ -35,7 +35,9 @@ class ActRequest(Message):
     ``episode`` (a new number starts a new memory) and ``imagine``: ``""`` for a real
     observation (it enters the memory), ``"start"`` for the first step of an imagined rollout (a
     copy of the memory is taken) and ``"continue"`` for the rollout's next steps (the copy
-    goes on; the real memory never sees imagined frames).
+    goes on; the real memory never sees imagined frames). ``blocked``: the body has not moved for
+    a few cycles although its plan asked it to (the replanner's bumper,
+    ``ReplannerConfig.stuck_cycles``): the memory marks an obstacle ahead.
     """
 
     depth: NDArray = ndarray("float32", (None, None, None))
@@ -46,6 +48,7 @@ class ActRequest(Message):
     state: NDArray = ndarray("float64", (None,), default=np.zeros(0))
     episode: int = 0
     imagine: str = ""
+    blocked: bool = False
 
 
 @message("egoseek/ActReply")

@@ -311,7 +311,7 @@ def build_replanner(node, p: dict) -> tuple[Replanner, Callable[[], tuple[int, n
         tilt, pan = (float(v) for v in obs["head"])
         req = ActRequest(depth=obs["depth"], mask_features=obs["mask"], tilt=tilt, pan=pan,
                          state=np.asarray(state, np.float64), episode=episode["current"],
-                         imagine=imagine)  # fmt: skip
+                         imagine=imagine, blocked=bool(obs.get("blocked", False)))  # fmt: skip
         return np.asarray(act_client.call(req, timeout=timeout).action, np.float64)
 
     def policy(obs: dict, state: np.ndarray) -> np.ndarray:

@@ -58,6 +58,7 @@ Render = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 Policy = Callable[[dict, np.ndarray], np.ndarray]
 Step = Callable[[np.ndarray, np.ndarray], np.ndarray]
 Clearance = Callable[[np.ndarray], np.ndarray]
+STILL = 0.01  # m: a cycle that moved the body less than this did not move it
 
 METHODS = ("ours", "1-step")
 
@@ -83,6 +84,11 @@ class ReplannerConfig:
     pan_limits: tuple[float, float] = (-1.4, 1.4)
     footprint_margin: float = 0.0
     """Extra clearance (m) beyond the generator's footprint radius before a pose penetrates."""
+    stuck_cycles: int = 3
+    """After this many cycles in a row whose plan asked the body forward or back by at least half
+    a step and in which it moved less than ``STILL`` m, the next real observation says
+    ``blocked`` (a bumper: a memory policy marks an obstacle ahead). The policy's memory cannot
+    tell by itself: in the full-body loop it takes its last move from odometry. 0: never."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -91,6 +97,8 @@ class ReplannerConfig:
             raise ValueError(f"need 1 <= M <= T; got M={self.M}, T={self.T}")
         if self.history < 1 or self.one_step_horizon < 1:
             raise ValueError("history and one_step_horizon must be at least 1")
+        if self.stuck_cycles < 0:
+            raise ValueError(f"stuck_cycles must be 0 or more; got {self.stuck_cycles}")
 
 
 @dataclass
@@ -178,6 +186,8 @@ class Replanner:
         self.attempts = 0  # abstract trajectories generated (section 6.4's "number of attempts")
         self.penetrations = 0
         self.holds = 0
+        self.still_cycles = 0  # cycles in a row that asked the body to move and left it in place
+        self.bumps = 0  # observations that said "blocked" (ReplannerConfig.stuck_cycles)
         self.last_mask: np.ndarray | None = None  # the newest rendered target mask
 
     # -- episode ---------------------------------------------------------------------------
@@ -196,7 +206,7 @@ class Replanner:
             self.state[4:6].astype(np.float32),
         )
         self.last_mask = mask
-        self.attempts = self.penetrations = self.holds = 0
+        self.attempts = self.penetrations = self.holds = self.still_cycles = self.bumps = 0
         return self.history.observation()
 
     def cycle(self) -> Cycle:
@@ -240,10 +250,15 @@ class Replanner:
         heads = chunk.head.copy()
         states = [self.state.copy()]
         renders, visible = 0, []
+        stuck = 0 < self.config.stuck_cycles <= self.still_cycles
         for i in range(len(chunk)):  # line 9
             s_i = states[-1]
             if requery:
-                action = np.asarray(self.policy(self.history.observation(), s_i), np.float64)  # 14
+                obs = self.history.observation()
+                if stuck and i == 0:  # the bumper, once per stuck cycle
+                    obs["blocked"] = True
+                    self.bumps += 1
+                action = np.asarray(self.policy(obs, s_i), np.float64)  # line 14
                 s_next = np.asarray(self.step(s_i, action), np.float64).copy()  # line 15
                 queries += 1
             else:  # 1-step: the head follows the extrapolated plan
@@ -257,12 +272,20 @@ class Replanner:
             visible.append(bool(np.any(mask)))
             renders += 1
             states.append(s_next)
+        self._count_still(actions, states)
         self.state = states[-1].copy()
         executed = chunk.with_head(heads)
         return Cycle(
             plan, actions, np.array(states), executed, penetrated, held, queries, renders,
             np.array(visible, bool),
         )  # fmt: skip
+
+    def _count_still(self, actions: np.ndarray, states: list[np.ndarray]) -> None:
+        """Count cycles whose plan asked for at least half a step forward or back and that moved
+        the body less than ``STILL``."""
+        asked = abs(float(actions[0][0])) >= 0.5
+        moved = float(np.hypot(*(states[-1][:2] - states[0][:2])))
+        self.still_cycles = self.still_cycles + 1 if asked and moved < STILL else 0
 
     # -- collisions of the character ---------------------------------------------------------
 
@@ -315,10 +338,13 @@ class Replanner:
 def policy_callable(policy, deterministic: bool = True) -> Policy:
     """Adapt an ``egoseek.learning`` policy (``act(obs, deterministic, info)``) to ``Policy``.
     The character's motion is not the abstract agent's, so a policy with a memory takes its last
-    action from the states it is called at (``action_from_odometry``)."""
+    action from the states it is called at (``action_from_odometry``), unless the observation
+    says the body was ``blocked`` (``ReplannerConfig.stuck_cycles``)."""
 
     def act(obs: dict, state: np.ndarray) -> np.ndarray:
         info = {"state": np.asarray(state), "action_from_odometry": True}
+        if obs.get("blocked"):
+            info["blocked"] = True
         return policy.act(obs, deterministic=deterministic, info=info)
 
     return act

@@ -341,6 +341,24 @@ def test_a_body_that_is_not_the_abstract_agent_reports_no_phantom_blocks(tmp_pat
         assert policy.memory.vector[4] == blocked  # the body stayed where it was
 
 
+def test_the_replanners_bumper_makes_the_memory_mark_the_block(tmp_path):
+    """``info["blocked"]`` (the replanner saw the body stuck) keeps the asked move, so the same
+    still body that odometry alone reports unblocked is now blocked, with an obstacle ahead."""
+    policy = memory_policy(tmp_path)
+    env = make_env(policy.config, seed=0)
+    obs, info = env.reset(seed=2)
+    marks = {}
+    for bumper in (False, True):
+        policy.reset(info)
+        policy.act(obs, info={"state": info["state"], "action_from_odometry": True})
+        policy.last_action = np.array([1.0, 0.0, 0, 0, 0], np.float32)  # asked: a full step ahead
+        policy.act(obs, info={"state": info["state"], "action_from_odometry": True,
+                              "blocked": bumper})  # fmt: skip
+        assert policy.memory.vector[4] == float(bumper)
+        marks[bumper] = int(policy.memory.map.obstacle_hits.sum())
+    assert marks[True] > marks[False]
+
+
 def test_a_memory_policy_repeats_itself_after_reset(tmp_path):
     policy = memory_policy(tmp_path)
     env = make_env(policy.config, seed=0)
@@ -441,6 +459,10 @@ def test_policy_server_keeps_one_memory_per_episode_and_imagines_on_a_copy(tmp_p
     np.testing.assert_array_equal(policy.memory.egocentric(info["state"]), real)
     server.act_request(request(obs, info, episode=2))  # a new episode: a new memory
     assert policy.memory.visited.sum() == 1
+    # the replanner's bumper through the service: standing still after asking a step ahead
+    policy.last_action = np.array([1.0, 0, 0, 0, 0], np.float32)
+    server.act_request(dataclasses.replace(request(obs, info, episode=2), blocked=True))
+    assert policy.memory.vector[4] == 1.0
 
 
 def test_streaming_odometry_comes_from_the_frames_camera_pose(tmp_path):

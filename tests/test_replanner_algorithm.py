@@ -189,6 +189,33 @@ def test_poses_that_would_penetrate_are_cut_and_the_body_holds(generator):
     assert roots[:, 0].max() > 1.5 - radius - 0.3  # but it did get close
 
 
+@pytest.mark.parametrize("stuck_cycles", [0, 3])
+def test_a_body_held_at_a_wall_tells_the_policy_it_is_blocked(stuck_cycles):
+    """The replanner's bumper: after ``stuck_cycles`` cycles that asked to move and did not,
+    the next real observation of each cycle says ``blocked``; a moving body never does."""
+    seen = []
+
+    def recording(obs, state):
+        seen.append(bool(obs.get("blocked", False)))
+        return straight_ahead(obs, state)
+
+    replanner, _, _ = build(M=1, T=3, clearance=wall_clearance, policy=recording,
+                            stuck_cycles=stuck_cycles)  # fmt: skip
+    replanner.reset(np.array([0.0, 0.0, 0.0, 1.5, 0.0, 0.0]))
+    still_before = []
+    for _ in range(20):
+        still_before.append(replanner.still_cycles)
+        seen.clear()
+        replanner.cycle()
+        assert seen.count(True) == (0 < stuck_cycles <= still_before[-1])  # once, when stuck
+    assert max(still_before) >= 5  # it did press against the wall for a while
+    assert replanner.bumps == (sum(0 < stuck_cycles <= n for n in still_before))
+    if stuck_cycles:
+        assert replanner.bumps >= 1
+    with pytest.raises(ValueError, match="stuck_cycles"):
+        ReplannerConfig(stuck_cycles=-1)
+
+
 def test_dense_frames_are_checked_between_the_steps():
     replanner, _, _ = build(
         M=5, T=10, generator="biped", clearance=wall_clearance, policy=straight_ahead
