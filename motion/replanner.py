@@ -40,6 +40,10 @@ first pose whose footprint disc would go deeper into an obstacle the chunk is **
 the penetration is counted, the generator is re-synchronised to the last free pose, and the
 replanner plans again from it. If even the first step would penetrate, the body holds its
 position for one step (turning the head as the policy says).
+
+Stuck: a body larger than the policy's can be held where the policy sees a way through. After
+``ReplannerConfig.stuck_cycles`` cycles that asked it to move and left it in place, the first
+real observation of each cycle carries ``"blocked": True`` (a bumper) until it moves again.
 """
 
 from __future__ import annotations
