@@ -13,6 +13,7 @@ PARAMS = {
     "history": 5,  # depth frames per observation
     "device": "cpu",  # cpu | cuda
     "seed": 0,  # for the random and noisy baselines
+    "threads": 1,  # torch CPU threads (0: torch's default); 1 leaves the other cores to the graph
 }
 
 
@@ -24,6 +25,10 @@ def main() -> None:
 
     node = Node("policy")
     p = {name: node.param(name, default) for name, default in PARAMS.items()}
+    if p["threads"] > 0:  # torch's default takes every core and fights the camera and replanner
+        import torch
+
+        torch.set_num_threads(p["threads"])
     try:
         policy = load_policy(p["policy"], device=p["device"], seed=p["seed"])
         server = PolicyServer(policy, history=p["history"], deterministic=p["deterministic"])
