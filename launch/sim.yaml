@@ -23,6 +23,7 @@ arguments:
   - {name: method, default: ours, choices: [ours, 1-step], description: "replanning (ours) or the 1-step baseline"}
   - {name: one_step_horizon, default: 5, description: "method:=1-step: steps of the straight line executed per action"}
   - {name: sidesteps, default: auto, choices: [auto, "yes", "no"], description: "plans may step sideways (auto: unless the character cannot, as fetch)"}
+  - {name: stuck_cycles, default: 3, description: "cycles that asked the body to move and left it in place before the policy is told it is blocked (0: never)"}
   - {name: rate, default: 10.0, description: "executed steps per second (motion poses and head commands; 0: as fast as it goes)"}
   - {name: scene_seed, default: 0, description: procedural home seed}
   - {name: scene_path, default: "", description: "a mesh file (.glb/.obj/.ply) instead of the generated home"}
@@ -92,6 +93,7 @@ nodes:
       method: $(arg method)
       one_step_horizon: $(arg one_step_horizon)
       sidesteps: $(arg sidesteps)
+      stuck_cycles: $(arg stuck_cycles)
       episodes: $(arg episodes)
       rate: $(arg rate)
       max_steps: 1000000    # a safety stop only: the camera's max_steps ends the episodes

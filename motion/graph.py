@@ -341,6 +341,7 @@ def build_replanner(node, p: dict) -> tuple[Replanner, Callable[[], tuple[int, n
         M=int(p["M"]),
         method=p["method"],
         one_step_horizon=int(p["one_step_horizon"]),
+        stuck_cycles=int(p["stuck_cycles"]),
     )
     replanner = Replanner(
         render, policy, abstract_step(agent, sidesteps), generator, config,

@@ -17,6 +17,7 @@ PARAMS = {
     "method": "ours",  # ours | 1-step
     "one_step_horizon": 5,  # 1-step: extrapolated steps
     "sidesteps": "auto",  # plans may step sideways: auto (unless the character cannot) | yes | no
+    "stuck_cycles": 3,  # still cycles before the policy hears it is blocked (0 = never)
     "episodes": 0,  # stop after this many episodes (0 = run forever)
     "rate": 10.0,  # executed steps per second (0 = as fast as possible)
     "max_steps": 100,  # safety stop per episode
