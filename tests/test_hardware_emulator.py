@@ -91,8 +91,11 @@ def test_sync_write_moves_both_servos_along_the_profile(bus, emulator):
     midway = present()
     assert 2048 <= midway[1] < 2600 and 1500 < midway[2] <= 2048
     assert wait_until(lambda: present() == {1: 2600, 2: 1500}, timeout=5.0)
-    assert bus.read(1, ct.MOVING) == 0
+    # the present position rounds to the goal a moment before the last sliver of motion ends:
+    # like a real servo it reports moving until its velocity is zero
+    assert wait_until(lambda: bus.read(1, ct.MOVING) == 0, timeout=1.0)
     assert bus.read(1, ct.PRESENT_VELOCITY) == 0
+    assert present() == {1: 2600, 2: 1500}
 
 
 def test_profile_speed_is_respected(emulator):
