@@ -252,16 +252,15 @@ def cmd_eval_fullbody(args: argparse.Namespace) -> int:
             for seed in seeds:
                 bar.set_postfix_str(f"{character} {method} seed {seed}")
                 gen = generators[character]
-                env.head_height = gen.camera_height  # every method at the character's height
+                on = body_envs.get((character, method), env)
+                on.head_height = gen.camera_height  # every method at the character's height
                 if config is None:
-                    on = body_envs.get((character, method), env)
-                    on.head_height = gen.camera_height
                     result = run_abstract_episode(on, policies[kind], seed, args.max_steps, method)
                     result.character = character
                 else:
                     sidesteps = {"yes": True, "no": False}.get(args.sidesteps)  # auto: None
                     result = run_episode(
-                        env, policies[kind], gen, config, seed, method, args.max_steps,
+                        on, policies[kind], gen, config, seed, method, args.max_steps,
                         args.imagine_with_copies, sidesteps,
                     )  # fmt: skip
                 results.append(result)

@@ -298,15 +298,10 @@ class PacketCamera:
     def distances(self, poses: np.ndarray) -> np.ndarray:
         """Hit distances ``[N*P]`` float32 (``limit`` where nothing is hit) for world_from_camera
         ``poses[N, 4, 4]``, equal to robust one-ray casts."""
-        _, (intersect16, intersect1), (cast, recast, suspects) = kernels()
-        rotations = np.ascontiguousarray(poses[:, :3, :3], dtype=np.float32)
-        origins = np.ascontiguousarray(poses[:, :3, 3], dtype=np.float32)
-        out = np.empty(len(poses) * self.limit.size, np.float32)
-        cast(
-            intersect16, self.fast.handle, rotations, origins, self.dirs_cam, self.limit,
-            self.order, self.valid, self.rayhit, out,
-        )  # fmt: skip
+        _, (_, intersect1), (_, recast, suspects) = kernels()
+        out = self.fast_distances(poses)
         leaks = suspects(out, self.cosines, self.height, self.width, self.leak_tolerance)
+        rotations, origins = _rotations_origins(poses)
         recast(
             intersect1, self.robust.handle, rotations, origins, self.dirs_cam, self.limit,
             leaks, self.rayhit, out,
@@ -315,12 +310,19 @@ class PacketCamera:
         return out
 
     def fast_distances(self, poses: np.ndarray) -> np.ndarray:
-        """The packets alone, nothing re-cast (for tests and benchmarks: they can leak)."""
+        """The packets alone, nothing re-cast (they can leak: ``distances`` mends that)."""
         _, (intersect16, _), (cast, _, _) = kernels()
-        rotations = np.ascontiguousarray(poses[:, :3, :3], dtype=np.float32)
-        origins = np.ascontiguousarray(poses[:, :3, 3], dtype=np.float32)
+        rotations, origins = _rotations_origins(poses)
         out = np.empty(len(poses) * self.limit.size, np.float32)
         return cast(
             intersect16, self.fast.handle, rotations, origins, self.dirs_cam, self.limit,
             self.order, self.valid, self.rayhit, out,
         )  # fmt: skip
+
+
+def _rotations_origins(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The kernels' float32 ``[N, 3, 3]`` rotations and ``[N, 3]`` origins of ``poses``."""
+    return (
+        np.ascontiguousarray(poses[:, :3, :3], dtype=np.float32),
+        np.ascontiguousarray(poses[:, :3, 3], dtype=np.float32),
+    )
