@@ -70,13 +70,15 @@ placed this far along its ray until a sighting within range says where it is."""
 
 class EgoMemory:
     """A world grid of ``cell`` metres around the episode's start; ``observe`` returns the
-    ``size x size`` egocentric view of it."""
+    ``size x size`` egocentric view of it. ``body_radius``: the clearance the path hint keeps
+    (the abstract agent's 0.25 m; a policy driving a wider body sets its own)."""
 
     def __init__(self, size: int = 48, cell: float = 0.2, extent: float = 30.0,
-                 planner: bool = False):  # fmt: skip
+                 planner: bool = False, body_radius: float = 0.25):  # fmt: skip
         self.size, self.cell, self.planner = int(size), float(cell), bool(planner)
         self.grid_cfg = FrontierConfig(cell=cell, extent=extent)
         self.plan_cfg = FrontierConfig(cell=PLAN_CELL, extent=extent)
+        self.body_radius = float(body_radius)
         # body-frame offsets of the egocentric cells: row 0 is furthest ahead, the agent's own
         # position is sampled by cell (size // 2, size // 2)
         offsets = (self.size // 2 - np.arange(self.size)) * self.cell
@@ -204,7 +206,7 @@ class EgoMemory:
                 previous = None
         path = shortest_path(grid[r0:r1, c0:c1], self.plan_visited[r0:r1, c0:c1],
                              (here[0] - r0, here[1] - c0), target, PLAN_CELL,
-                             previous=previous)  # fmt: skip
+                             body_radius=self.body_radius, previous=previous)  # fmt: skip
         self.plan_goal = (int(path[-1][0]) + r0, int(path[-1][1]) + c0) if len(path) else None
         if len(path) == 0:
             return np.zeros(len(PLANNER), np.float32)

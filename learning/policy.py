@@ -150,7 +150,10 @@ class LearnedPolicy:
         plan, so comparing the asked move with odometry would report blocked moves that were
         not, and map obstacles where there are none. ``info["blocked"]`` (the replanner's
         bumper: the body has not moved for a few cycles although asked to) keeps the asked move
-        instead, so the memory marks the obstacle ahead as the abstract agent's would."""
+        instead, so the memory marks the obstacle ahead as the abstract agent's would.
+        ``info["body_radius"]`` (metres; a body wider than the abstract agent's 0.25 m, such as
+        fetch's 0.28 m base): the memory's path hint keeps that body's clearance, so it does not
+        lead into gaps only the abstract agent fits through."""
         memory = None
         if self.memory is not None:
             if info is None or "state" not in info:
@@ -159,6 +162,8 @@ class LearnedPolicy:
                     "info={'state': [x, y, yaw, height, tilt, pan]} to act()"
                 )
             state = np.asarray(info["state"], np.float64)
+            if "body_radius" in info:
+                self.memory.body_radius = checked_radius(info["body_radius"])
             from_odometry = info.get("action_from_odometry") and not info.get("blocked")
             if from_odometry and self.last_state is not None:
                 self.last_action = executed_action(self.last_state, state)
@@ -180,6 +185,17 @@ class LearnedPolicy:
                 action = self.actor(o, self.generator)[1]
         self.last_action = action[0].cpu().numpy().astype(np.float32)
         return self.last_action.copy()
+
+
+def checked_radius(value) -> float:
+    """``info["body_radius"]`` as a float, or a PolicyError saying what is wrong with it."""
+    try:
+        radius = float(value)
+    except (TypeError, ValueError):
+        radius = math.nan
+    if not 0.0 < radius < 2.0:
+        raise PolicyError(f"body_radius must be a body's radius in metres (0 to 2), got {value!r}")
+    return radius
 
 
 def executed_action(previous: np.ndarray, state: np.ndarray) -> np.ndarray:

@@ -64,6 +64,8 @@ class PolicyServer:
         info = {"state": state, "action_from_odometry": True} if state.size else None
         if info is not None and req.blocked:
             info["blocked"] = True
+        if info is not None and req.body_radius:
+            info["body_radius"] = req.body_radius
         policy = self._served_policy(int(req.episode), req.imagine)
         return ActReply(action=self._act(obs, bool(req.deterministic), info, policy))
 

@@ -37,7 +37,9 @@ class ActRequest(Message):
     copy of the memory is taken) and ``"continue"`` for the rollout's next steps (the copy
     goes on; the real memory never sees imagined frames). ``blocked``: the body has not moved for
     a few cycles although its plan asked it to (the replanner's bumper,
-    ``ReplannerConfig.stuck_cycles``): the memory marks an obstacle ahead.
+    ``ReplannerConfig.stuck_cycles``): the memory marks an obstacle ahead. ``body_radius``: the
+    radius (m) of the body being driven, when wider than the abstract agent's (fetch's base):
+    the memory's path hint keeps its clearance; 0 = the policy's own.
     """
 
     depth: NDArray = ndarray("float32", (None, None, None))
@@ -49,6 +51,7 @@ class ActRequest(Message):
     episode: int = 0
     imagine: str = ""
     blocked: bool = False
+    body_radius: float = 0.0
 
 
 @message("egoseek/ActReply")

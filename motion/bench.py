@@ -37,9 +37,10 @@ def inprocess_steps_per_s(
     _, info = env.reset(seed=seed)
     policy = load_policy(policy_name, seed=seed)
     policy.reset(info)
-    agent = AbstractAgent(env.scene.free_space, AgentConfig(radius=max(0.25, gen.footprint_radius)))
+    radius = max(AgentConfig().radius, gen.footprint_radius)
+    agent = AbstractAgent(env.scene.free_space, AgentConfig(radius=radius))
     replanner = Replanner(
-        env.render_state, policy_callable(policy), abstract_step(agent), gen,
+        env.render_state, policy_callable(policy, body_radius=radius), abstract_step(agent), gen,
         ReplannerConfig(T=T, M=M), clearance=env.scene.free_space.clearance,
     )  # fmt: skip
     replanner.reset(info["state"])

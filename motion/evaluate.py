@@ -118,12 +118,12 @@ def run_episode(
     agent = AbstractAgent(env.scene.free_space, AgentConfig(**{**asdict(base), "radius": radius}))
     replanner = Replanner(
         env.render_state,
-        policy_callable(policy),
+        policy_callable(policy, body_radius=radius),
         abstract_step(agent, generator.holonomic if sidesteps is None else sidesteps),
         generator,
         config,
         clearance=env.scene.free_space.clearance,
-        imagination=imagination_copies(policy)
+        imagination=imagination_copies(policy, body_radius=radius)
         if imagine_with_copies or getattr(policy, "needs_state", False)
         else None,
     )
@@ -178,12 +178,14 @@ def abstract_body(generator: MotionGenerator, base=None, limits=BODY_LIMITS):
 def run_abstract_episode(
     env, policy, seed: int, max_steps: int = 100, method: str = "abstract"
 ) -> FullBodyResult:
-    """The policy on the abstract model alone, scored like the full-body episodes."""
+    """The policy on the abstract model alone, scored like the full-body episodes; a policy with
+    a map plans for the model's radius (``abstract:footprint``)."""
+    radius = env.agent_config.radius
     obs, info = env.reset(seed=seed)
     policy.reset(info)
     steps, done = 0, False
     while not done and steps < max_steps:
-        action = policy.act(obs, deterministic=True, info=info)
+        action = policy.act(obs, deterministic=True, info={**info, "body_radius": radius})
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
         done = terminated or truncated

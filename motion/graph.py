@@ -305,13 +305,19 @@ def build_replanner(node, p: dict) -> tuple[Replanner, Callable[[], tuple[int, n
         reply = render_client.call(RenderRequest(*(float(v) for v in state)), timeout=timeout)
         return np.asarray(reply.depth), np.asarray(reply.mask)
 
+    generator = GeneratorClient(
+        p["character"], lambda req: generate_client.call(req, timeout=max(timeout, 10.0))
+    )
+    scene = load_scene(p["scene_path"]) if p["scene_path"] else make_home(int(p["scene_seed"]))
+    radius = max(AgentConfig().radius, generator.footprint_radius)  # plans, path hints: fit it
     episode = {"current": 0}
 
     def act(obs: dict, state: np.ndarray, imagine: str = "") -> np.ndarray:
         tilt, pan = (float(v) for v in obs["head"])
         req = ActRequest(depth=obs["depth"], mask_features=obs["mask"], tilt=tilt, pan=pan,
                          state=np.asarray(state, np.float64), episode=episode["current"],
-                         imagine=imagine, blocked=bool(obs.get("blocked", False)))  # fmt: skip
+                         imagine=imagine, blocked=bool(obs.get("blocked", False)),
+                         body_radius=radius)  # fmt: skip
         return np.asarray(act_client.call(req, timeout=timeout).action, np.float64)
 
     def policy(obs: dict, state: np.ndarray) -> np.ndarray:
@@ -327,11 +333,6 @@ def build_replanner(node, p: dict) -> tuple[Replanner, Callable[[], tuple[int, n
         episode["current"] = int(pose.episode)
         return pose.episode, np.array([pose.x, pose.y, pose.yaw, pose.height, 0.0, 0.0])
 
-    generator = GeneratorClient(
-        p["character"], lambda req: generate_client.call(req, timeout=max(timeout, 10.0))
-    )
-    scene = load_scene(p["scene_path"]) if p["scene_path"] else make_home(int(p["scene_seed"]))
-    radius = max(AgentConfig().radius, generator.footprint_radius)
     agent = AbstractAgent(scene.free_space, AgentConfig(radius=radius))
     sidesteps = {"auto": generator.holonomic, "yes": True, "no": False}.get(str(p["sidesteps"]))
     if sidesteps is None:

@@ -339,22 +339,29 @@ class Replanner:
         return self._execute(plan, actions, chunk, requery=False, queries=1)
 
 
-def policy_callable(policy, deterministic: bool = True) -> Policy:
+def policy_callable(
+    policy, deterministic: bool = True, body_radius: float | None = None
+) -> Policy:
     """Adapt an ``egoseek.learning`` policy (``act(obs, deterministic, info)``) to ``Policy``.
     The character's motion is not the abstract agent's, so a policy with a memory takes its last
     action from the states it is called at (``action_from_odometry``), unless the observation
-    says the body was ``blocked`` (``ReplannerConfig.stuck_cycles``)."""
+    says the body was ``blocked`` (``ReplannerConfig.stuck_cycles``). ``body_radius`` (the
+    plans' radius, when wider than the abstract agent's): its memory's path hint keeps it."""
 
     def act(obs: dict, state: np.ndarray) -> np.ndarray:
         info = {"state": np.asarray(state), "action_from_odometry": True}
         if obs.get("blocked"):
             info["blocked"] = True
+        if body_radius is not None:
+            info["body_radius"] = body_radius
         return policy.act(obs, deterministic=deterministic, info=info)
 
     return act
 
 
-def imagination_copies(policy, deterministic: bool = True) -> Callable[[], Policy] | None:
+def imagination_copies(
+    policy, deterministic: bool = True, body_radius: float | None = None
+) -> Callable[[], Policy] | None:
     """For a policy with memory (learning's frontier, noisy, random baselines, a learned policy
     with a map), a factory of copies to imagine with; None for a stateless learned policy (it
     imagines as itself)."""
@@ -363,8 +370,8 @@ def imagination_copies(policy, deterministic: bool = True) -> Callable[[], Polic
     if isinstance(policy, LearnedPolicy):
         if not policy.needs_state:
             return None
-        return lambda: policy_callable(policy.fork(), deterministic)  # shares the weights
-    return lambda: policy_callable(copy.deepcopy(policy), deterministic)
+        return lambda: policy_callable(policy.fork(), deterministic, body_radius)  # same weights
+    return lambda: policy_callable(copy.deepcopy(policy), deterministic, body_radius)
 
 
 def abstract_step(agent, sidesteps: bool = True) -> Step:

@@ -180,6 +180,36 @@ def test_a_target_by_a_table_corner_is_approached_from_a_cell_the_body_fits_on()
     # a passable cell (clearance over 0.8 radius) nearer the target was there to be chosen
     passable = np.argwhere(clearance > 0.2)
     assert (np.hypot(*(passable - 20).T) < np.hypot(goal[0] - 20, goal[1] - 20)).any()
+    # fetch's wider base (0.28 m) is brought to a cell it fits on, further out than that one
+    wide = tuple(shortest_path(grid, visited, (35, 35), (20, 20), cell=0.1, body_radius=0.28)[-1])
+    assert clearance[wide] >= 0.33 - 1e-9 > clearance[goal]
+
+
+def test_the_path_hint_keeps_the_clearance_of_the_body_the_policy_drives(tmp_path):
+    """``info["body_radius"]`` (a body wider than the abstract agent) reaches the memory's path
+    hint, survives reset and fork; a radius that is not one is refused by name."""
+    policy = memory_policy(tmp_path)
+    env = make_env(policy.config, seed=0)
+    obs, info = env.reset(seed=2)
+    policy.reset(info)
+    policy.act(obs, info=info)
+    assert policy.memory.body_radius == 0.25  # the abstract agent's
+    policy.act(obs, info={**info, "body_radius": 0.28})
+    assert policy.memory.body_radius == 0.28
+    policy.reset(info)
+    assert policy.fork().memory.body_radius == 0.28
+    for bad in (-0.1, 0.0, float("nan"), "wide", None):
+        with pytest.raises(PolicyError, match="body_radius"):
+            policy.act(obs, info={**info, "body_radius": bad})
+    # one first frame (scenario 4 has furniture near the start), the hint planned for each body
+    obs, info = env.reset(seed=4)
+    hints = {}
+    for radius in (0.25, 0.28):
+        memory = EgoMemory(policy.config.memory_size, policy.config.memory_cell, planner=True,
+                           body_radius=radius)  # fmt: skip
+        memory.observe(obs["depth"][0], obs["mask"], info["state"])
+        hints[radius] = memory.vector[-len(PLANNER) :].copy()
+    assert hints[0.25][3] == hints[0.28][3] == 1.0 and hints[0.25][2] != hints[0.28][2]
 
 
 def test_an_exploration_goal_is_kept_until_another_frontier_is_a_metre_better():
@@ -463,6 +493,9 @@ def test_policy_server_keeps_one_memory_per_episode_and_imagines_on_a_copy(tmp_p
     policy.last_action = np.array([1.0, 0, 0, 0, 0], np.float32)
     server.act_request(dataclasses.replace(request(obs, info, episode=2), blocked=True))
     assert policy.memory.vector[4] == 1.0
+    # the replanner names the body it drives (fetch's base): the path hint plans for it
+    server.act_request(dataclasses.replace(request(obs, info, episode=2), body_radius=0.28))
+    assert policy.memory.body_radius == 0.28
 
 
 def test_streaming_odometry_comes_from_the_frames_camera_pose(tmp_path):
