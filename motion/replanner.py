@@ -339,9 +339,7 @@ class Replanner:
         return self._execute(plan, actions, chunk, requery=False, queries=1)
 
 
-def policy_callable(
-    policy, deterministic: bool = True, body_radius: float | None = None
-) -> Policy:
+def policy_callable(policy, deterministic: bool = True, body_radius: float | None = None) -> Policy:
     """Adapt an ``egoseek.learning`` policy (``act(obs, deterministic, info)``) to ``Policy``.
     The character's motion is not the abstract agent's, so a policy with a memory takes its last
     action from the states it is called at (``action_from_odometry``), unless the observation

@@ -496,6 +496,8 @@ def test_policy_server_keeps_one_memory_per_episode_and_imagines_on_a_copy(tmp_p
     # the replanner names the body it drives (fetch's base): the path hint plans for it
     server.act_request(dataclasses.replace(request(obs, info, episode=2), body_radius=0.28))
     assert policy.memory.body_radius == 0.28
+    with pytest.raises(ValueError, match="body_radius"):
+        server.act_request(dataclasses.replace(request(obs, info, episode=2), body_radius=-1.0))
 
 
 def test_streaming_odometry_comes_from_the_frames_camera_pose(tmp_path):
