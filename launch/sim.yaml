@@ -97,3 +97,4 @@ nodes:
       episodes: $(arg episodes)
       rate: $(arg rate)
       max_steps: 1000000    # a safety stop only: the camera's max_steps ends the episodes
+      wait_for: viewer/ready  # the first episode starts once the viewer can draw it

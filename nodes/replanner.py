@@ -5,7 +5,9 @@ regenerated observations, ``policy/act`` for the policy and ``motion/generate`` 
 character; the abstract model's transition runs here, on the same scene as the camera's.
 Publishes ``plan`` (Plan: rows 1..execute_steps are the executed states) and ``head/command``
 (HeadCommand) at ``rate`` steps/s; subscribes ``episode/status`` to end episodes. After
-``episodes`` episodes (0 = forever) the node exits. Logic: :mod:`egoseek.motion.graph`.
+``episodes`` episodes (0 = forever) the node exits. Before the first episode it calls each
+service in ``wait_for`` (Empty -> Empty; launch/sim.yaml: the viewer's ``viewer/ready``) and
+waits up to ``wait_timeout`` s for an answer. Logic: :mod:`egoseek.motion.graph`.
 """
 
 PARAMS = {
@@ -22,11 +24,13 @@ PARAMS = {
     "rate": 10.0,  # executed steps per second (0 = as fast as possible)
     "max_steps": 100,  # safety stop per episode
     "timeout": 5.0,  # service call timeout (s)
+    "wait_for": "",  # services to wait for before the first episode, comma-separated (viewer/ready)
+    "wait_timeout": 30.0,  # seconds to wait for them; then a warning, and the run starts anyway
 }
 
 
 def main() -> None:
-    from egoseek.messages import EpisodeStatus, HeadCommand, Plan
+    from egoseek.messages import Empty, EpisodeStatus, HeadCommand, Plan
     from egoseek.motion.graph import ReplannerLoop, build_replanner
     from egoseek.runtime import Node, ServiceError
 
@@ -38,6 +42,12 @@ def main() -> None:
         node.log.error("%s", exc)
         node.close()
         raise SystemExit(2) from None
+    for name in [n.strip() for n in str(p["wait_for"]).split(",") if n.strip()]:
+        node.log.info("waiting for %s", name)
+        try:  # e.g. the viewer, whose video should show the first episode too
+            node.client(name, Empty, Empty).call(Empty(), timeout=float(p["wait_timeout"]))
+        except ServiceError as exc:
+            node.log.warning("%s; starting without it", exc)
     plan_pub = node.publisher("plan", Plan)
     head_pub = node.publisher("head/command", HeadCommand)
     loop = ReplannerLoop(

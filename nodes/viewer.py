@@ -5,9 +5,12 @@ Subscribes ``character/pose`` (CharacterPose), ``body/pose`` (BodyPose), ``plan`
 second, when something changed, it renders the third-person view (home, character, plan, gaze,
 target) with the first-person depth beside it and appends it to ``video`` (mp4): frames are
 dropped, never queued, so the graph is not slowed. ``summary`` (PNG: each episode's path on the
-home's map) is rewritten whenever an episode ends and once more at shutdown. With neither path
-set there is nothing to do and the node exits 0 at once (so a launch file's empty `video:=`
-starts no viewer). The logic is in :mod:`egoseek.sim.run_view` and :mod:`egoseek.sim.viewer`.
+home's map) is rewritten whenever an episode ends and once more at shutdown. Serves
+``viewer/ready`` (Empty -> Empty), answered once the viewer is set up (pyvista's offscreen
+window takes seconds on a loaded machine): the replanner waits for it before the first episode
+(its ``wait_for``), so the video shows the whole run. With neither path set there is nothing to
+draw: it answers at once and idles. The logic is in :mod:`egoseek.sim.run_view` and
+:mod:`egoseek.sim.viewer`.
 """
 
 PARAMS = {
@@ -25,17 +28,19 @@ def main() -> None:
     import signal
     from pathlib import Path
 
-    from egoseek.messages import BodyPose, CharacterPose, DepthImage, EpisodeStatus, Plan
+    from egoseek.messages import BodyPose, CharacterPose, DepthImage, Empty, EpisodeStatus, Plan
     from egoseek.runtime import Node
     from egoseek.sim.run_view import LiveOutput, RunView
 
     node = Node("viewer")
     p = {name: node.param(name, default) for name, default in PARAMS.items()}
+    # declared now, answered from spin(): a caller waits until the set-up below is done
+    node.service("viewer/ready", Empty, Empty, lambda _request: Empty())
     video = p["video"]
     summary = p["summary"] or (str(Path(video).with_suffix("")) + "-summary.png" if video else "")
     if not video and not summary:
-        node.log.info("no video or summary path given: nothing to do")
-        node.close()
+        node.log.info("no video or summary path given: nothing to draw")
+        node.spin()
         return
     view = RunView()  # subscribed before the slow set-up below: messages wait in the socket
     types = {"character/pose": CharacterPose, "body/pose": BodyPose, "plan": Plan,

@@ -44,11 +44,14 @@ def test_one_episode_through_camera_policy_replanner_and_motion(hub, spawn_node,
             "episodes": 1,
             "rate": 0.0,
             "max_steps": 30,
+            "wait_for": "nobody/ready",  # no such node: it says so and starts anyway
+            "wait_timeout": 1.0,
         },
     )
     finished = watcher.spin_until(lambda: replanner.poll() is not None, timeout=90)
     logs = "\n".join(p.output() for p in (camera, policy, motion, replanner))
     assert finished and replanner.poll() == 0, logs
+    assert "nobody/ready" in replanner.output() and "starting without it" in replanner.output()
     watcher.spin_until(lambda: len(got["body"]) >= 9, timeout=10)
 
     plans = got["plan"]

@@ -38,6 +38,7 @@ SERVICES = {
     "episode/reset": "camera",
     "policy/act": "policy",
     "motion/generate": "motion",
+    "viewer/ready": "viewer",
 }
 LOGGED = ("camera/depth", "body/pose", "character/pose", "plan", "head/state", "head/command",
           "episode/status")  # fmt: skip
@@ -100,6 +101,10 @@ def test_the_launch_runs_its_episode_and_exits_0(run):
     assert run["code"] == 0, run["output"]
     assert "stopping: required node replanner exited" in run["output"]
     assert re.search(r"episode 1: (timeout|success) after \d+ steps", run["output"]), run["output"]
+    # the first episode waited for the viewer, so its video shows it from the start
+    assert "waiting for viewer/ready" in run["output"]
+    ready, start = run["output"].index("viewer ready"), run["output"].index("episode 1: start")
+    assert ready < start, run["output"]
     ended = re.findall(r"^\[launch\]\s+(\w+)\s+(.*)$", run["output"].split("summary (")[-1], re.M)
     assert {name for name, _ in ended} >= {"hub", "recorder", "viewer", "head", "camera",
                                           "policy", "motion", "replanner"}  # fmt: skip

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from egoseek.messages import BodyPose, CharacterPose, DepthImage, EpisodeStatus, Plan
+from egoseek.messages import BodyPose, CharacterPose, DepthImage, Empty, EpisodeStatus, Plan
 from egoseek.motion import make_generator
 from egoseek.sim.run_view import LiveOutput, RunView
 
@@ -65,8 +65,9 @@ def test_the_node_writes_video_and_summary_and_survives_bad_messages(
     video = tmp_path / "view.mp4"
     viewer = spawn_node("egoseek.nodes.viewer", name="viewer",
                         params={"video": str(video), "fps": 20.0})  # fmt: skip
-    viewer.wait_for_output("viewer ready", timeout=90)
     probe = make_node("probe")
+    probe.client("viewer/ready", Empty, Empty).call(Empty(), timeout=90)  # after the set-up
+    viewer.wait_for_output("viewer ready", timeout=10)
     pubs = {topic: probe.publisher(topic, kind) for topic, kind in TYPES.items()}
     probe.spin_until(lambda: False, timeout=1.0)  # the viewer connects to the new publishers
     for topic, msg in BAD + walk(12):
@@ -87,10 +88,13 @@ def test_the_node_writes_video_and_summary_and_survives_bad_messages(
         assert summary.format == "PNG" and summary.width > 600
 
 
-def test_the_node_without_paths_has_nothing_to_do(spawn_node):
+def test_the_node_without_paths_has_nothing_to_draw_and_says_it_is_ready(spawn_node, make_node):
     viewer = spawn_node("egoseek.nodes.viewer", name="viewer")
+    probe = make_node("probe")
+    probe.client("viewer/ready", Empty, Empty).call(Empty(), timeout=30)
+    assert "nothing to draw" in viewer.wait_for_output("nothing to draw", timeout=10)
+    viewer.send_signal(signal.SIGINT)
     assert viewer.wait(timeout=30) == 0
-    assert "nothing to do" in viewer.output()
 
 
 def test_the_node_refuses_an_output_it_could_not_write(spawn_node, tmp_path):
