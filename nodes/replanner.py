@@ -25,7 +25,7 @@ PARAMS = {
     "max_steps": 100,  # safety stop per episode
     "timeout": 5.0,  # service call timeout (s)
     "wait_for": "",  # services to wait for before the first episode, comma-separated (viewer/ready)
-    "wait_timeout": 30.0,  # seconds to wait for them; then a warning, and the run starts anyway
+    "wait_timeout": 30.0,  # seconds to wait for each; then a warning, and the run starts anyway
 }
 
 
