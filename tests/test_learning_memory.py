@@ -319,6 +319,23 @@ def test_the_forward_planner_teacher_never_side_steps():
     assert (actions[:, 1] == 0).all() and np.abs(actions[:, [0, 2]]).sum() > 1  # it does move
 
 
+def test_the_planner_teacher_reads_the_full_body_loops_info_as_the_student_does():
+    """In the loop (fetch drops side-steps) the teacher too takes its last move from odometry,
+    so no phantom blocks; ``blocked`` keeps the asked move; ``body_radius`` reaches its hint."""
+    from egoseek.learning.baselines import make_teacher
+
+    teacher = make_teacher("planner")
+    env = make_env(small_memory_cpu(), seed=0)
+    obs, info = env.reset(seed=2)
+    for loop, bumper, blocked in ((False, False, 1.0), (True, False, 0.0), (True, True, 1.0)):
+        teacher.reset(info)
+        teacher.act(obs, info={"state": info["state"], "action_from_odometry": loop})
+        teacher.last_action = np.array([1.0, 1.0, 0, 0, 0], np.float32)  # asked; it stayed put
+        teacher.act(obs, info={"state": info["state"], "action_from_odometry": loop,
+                               "blocked": bumper, "body_radius": 0.28})  # fmt: skip
+        assert teacher.memory.vector[4] == blocked and teacher.memory.body_radius == 0.28
+
+
 def memory_policy(tmp_path) -> LearnedPolicy:
     payload = policy_payload(SacCurl(small_memory_cpu(), seed=0), recipe="cpu", steps=0, seed=0,
                              head_enabled=True, wall_s=0.0)  # fmt: skip
