@@ -68,15 +68,11 @@ class PlannerTeacher:
     def act(self, obs: dict, deterministic: bool = True, info: dict | None = None) -> np.ndarray:
         if info is None or "state" not in info:
             raise ValueError("PlannerTeacher needs info['state'] (odometry): pass info= to act()")
-        from .policy import checked_radius, executed_action
+        from .policy import read_body_info
 
         state = np.asarray(info["state"], float)
         memory = self.memory
-        if "body_radius" in info:
-            memory.body_radius = checked_radius(info["body_radius"])
-        from_odometry = info.get("action_from_odometry") and not info.get("blocked")
-        if from_odometry and memory.last_state is not None:  # fetch drops asked side-steps
-            self.last_action = executed_action(memory.last_state, state)
+        self.last_action = read_body_info(memory, info, self.last_action)
         memory.observe(obs["depth"][0], obs["mask"], state, self.last_action)
         known, t_fwd, t_left, t_up, blocked, p_fwd, p_left, p_len, found = memory.vector
         path = (p_fwd, p_left, p_len * 10.0) if found else None

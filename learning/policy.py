@@ -93,7 +93,6 @@ class LearnedPolicy:
 
             self.memory = EgoMemory.for_config(self.config)
         self.last_action = np.zeros(5, np.float32)  # what was executed last (the trainer sets it)
-        self.last_state: np.ndarray | None = None  # the odometry of the last call
 
     @property
     def needs_state(self) -> bool:
@@ -139,7 +138,6 @@ class LearnedPolicy:
         if self.memory is not None:
             self.memory.reset()
         self.last_action = np.zeros(5, np.float32)
-        self.last_state = None
 
     def prepare(self, obs: dict, info: dict | None = None) -> dict[str, np.ndarray]:
         """The network's observation (``network_obs``), the memory updated with this frame.
@@ -162,13 +160,8 @@ class LearnedPolicy:
                     "info={'state': [x, y, yaw, height, tilt, pan]} to act()"
                 )
             state = np.asarray(info["state"], np.float64)
-            if "body_radius" in info:
-                self.memory.body_radius = checked_radius(info["body_radius"])
-            from_odometry = info.get("action_from_odometry") and not info.get("blocked")
-            if from_odometry and self.last_state is not None:
-                self.last_action = executed_action(self.last_state, state)
+            self.last_action = read_body_info(self.memory, info, self.last_action)
             packed = self.memory.observe(obs["depth"][0], obs["mask"], state, self.last_action)
-            self.last_state = state.copy()
             memory = (packed, self.memory.vector.copy())
         return network_obs(obs, self.config, memory, self.last_action)
 
@@ -185,6 +178,19 @@ class LearnedPolicy:
                 action = self.actor(o, self.generator)[1]
         self.last_action = action[0].cpu().numpy().astype(np.float32)
         return self.last_action.copy()
+
+
+def read_body_info(memory, info: dict, asked: np.ndarray) -> np.ndarray:
+    """What a searcher keeping ``memory`` (an ``EgoMemory``) takes from the full-body loop's
+    ``info`` (``LearnedPolicy.prepare`` says why): ``body_radius`` goes to the path hint, and
+    the last move to record is what odometry says the body did since the memory's last state
+    (``action_from_odometry``, unless ``blocked``), else the ``asked`` one."""
+    if "body_radius" in info:
+        memory.body_radius = checked_radius(info["body_radius"])
+    from_odometry = info.get("action_from_odometry") and not info.get("blocked")
+    if from_odometry and memory.last_state is not None:
+        return executed_action(memory.last_state, info["state"])
+    return asked
 
 
 def checked_radius(value) -> float:
