@@ -24,6 +24,15 @@ PAPER = {  # Table 1 of the paper: success, abstract model, one home
 }
 
 
+ROW_LABELS = {
+    "frontier": "frontier (hand-written: map, frontiers, sweeps)",
+    "planner": "planner (hand-written: map, Dijkstra, head scan)",
+    "random": "random actions",
+    "noisy": "noisy search (random until seen, then the policy)",
+}
+"""How the picture names a row (``report["labels"]`` adds or overrides: what a policy is)."""
+
+
 def cells(full: bool) -> list[tuple[str, float, str]]:
     heights = HEIGHTS if full else (1.65,)
     return [(split, h, p) for split in ("train", "held-out") for h in heights for p in PLACEMENTS]
@@ -79,19 +88,23 @@ def plot(report: dict, path: Path) -> None:
 
     keys = [f"{s} 1.65 {p}" for s in ("train", "held-out") for p in PLACEMENTS]
     names = list(report["rows"])
-    fig, ax = plt.subplots(figsize=(8, 4))
+    labels = {**ROW_LABELS, **report.get("labels", {})}
+    fig, ax = plt.subplots(figsize=(12, 4.4))
     width = 0.8 / max(1, len(names))
     for i, name in enumerate(names):
         values = [report["rows"][name].get(k, {}).get("success_rate", np.nan) for k in keys]
-        ax.bar(np.arange(len(keys)) + i * width, values, width, label=name)
+        ax.bar(np.arange(len(keys)) + i * width, values, width, label=labels.get(name, name))
     centre = 0.4 - width / 2  # the middle of each group of bars
     paper = [PAPER[(1.65, "no-cabinets")], PAPER[(1.65, "everywhere")]]
-    ax.plot(np.arange(2) + centre, paper, "k*", ms=12, label="paper (one home)")
+    ax.plot(np.arange(2) + centre, paper, "k*", ms=12,
+            label="paper's learned policy (one scanned home)")  # fmt: skip
     ax.set_xticks(np.arange(len(keys)) + centre, keys, fontsize=8)
     ax.set_ylabel("success rate")
     ax.set_ylim(0, 1)
-    ax.legend(fontsize=8)
-    ax.set_title("Search success at 1.65 m")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.set_title(report.get("title", f"Search success at 1.65 m, {report['homes']} procedural homes "
+                                     f"per split, {report['episodes']} episodes per bar"),
+                 fontsize=10)  # fmt: skip
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
