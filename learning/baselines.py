@@ -4,7 +4,7 @@
 - ``NoisyPolicy``: the paper's noisy search (section 6.2's comparison): a trained policy once the
   target is visible, uniform random actions before.
 - ``FrontierPolicy``: the classical searcher a robotics user would otherwise pick. It builds a
-  2-D occupancy map from the depth frames and its own odometry (``info["state"]``, what wheel or
+  2-D occupancy map from the depth frames and its own odometry (``info["body"]``, what wheel or
   visual odometry gives a robot; it never reads the scene or the target), drives to the nearest
   frontier between seen floor and unknown space, sweeps its head across the room at each stop,
   and walks to the target as soon as the mask shows it, keeping it centred in view.
@@ -348,9 +348,9 @@ class FrontierPolicy:
     # -- acting ------------------------------------------------------------------------------
 
     def act(self, obs: dict, deterministic: bool = True, info: dict | None = None) -> np.ndarray:
-        if info is None or "state" not in info:
-            raise ValueError("FrontierPolicy needs info['state'] (odometry): pass info= to act()")
-        state = np.asarray(info["state"], float)
+        from .policy import sensed_state
+
+        _, state = sensed_state(obs, info, "the frontier searcher")
         if self.map is None:
             self.reset()
             self.map = OccupancyMap(self.cfg, state[:2])

@@ -24,7 +24,21 @@ EVAL_EXAMPLES = """examples:
   egoseek eval --policy frontier --scene some_home.glb --episodes 50 --json
   egoseek eval --table1 --out results/          # Table 1, the head ablation and the baselines
 
+  egoseek eval --policy default --zero-input hint --json          # an input ablation
+  egoseek eval --policy planner --odometry-noise 0.02,0.02 --json # noisy odometry
+
 --json prints {"success_rate", "spl", "mean_steps", "collisions_per_episode", "episodes"}.
+
+--zero-input NAME[,NAME] zeroes inputs while everything else runs unchanged. A trained policy
+zeroes inputs of its network (its map and memory are still built from the real frames):
+  default.pt (the cloned planner): depth, mask, head, map, target, blocked, hint, prev_action
+A policy without a network has its observation zeroed before it acts:
+  planner, frontier, random: depth, mask, head, odometry (the body seems never to move)
+An unknown name is refused with the list of the policy's own.
+
+--odometry-noise XY,YAW adds zero-mean Gaussian noise to each moving step of the odometry a
+policy builds its map with: XY metres on the forward and left components, YAW radians
+(the issue's protocol: 0.02,0.02). The scenarios are the same with or without it.
 Policies: default (shipped), a policy.pt path (or a run folder), random, noisy (random until the
 target is seen, then the default policy; noisy:PATH for another), frontier (map + frontiers +
 gaze sweeps, using odometry)."""
@@ -96,6 +110,10 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     )
     ev.add_argument("--scene", help="a mesh file (.glb, .obj, .ply) instead of procedural homes")
     ev.add_argument("--seed", type=int, default=0, help="scenario seed (0)")
+    ev.add_argument("--zero-input", default="", metavar="NAME[,NAME]",
+                    help="zero these inputs of the policy (names: see below)")  # fmt: skip
+    ev.add_argument("--odometry-noise", default=None, metavar="XY,YAW",
+                    help="Gaussian odometry noise per moving step, metres and radians (0,0)")  # fmt: skip
     ev.add_argument("--device", default="cpu", help="cpu or cuda")
     ev.add_argument("--json", action="store_true", help="print JSON")
     ev.add_argument(
@@ -152,12 +170,17 @@ def cmd_eval(args: argparse.Namespace) -> int:
         raise CliError(f"--episodes must be positive, got {args.episodes}")
     if args.scene and not Path(args.scene).is_file():
         raise CliError(f"--scene {args.scene}: no such file")
+    noise = _odometry_noise(args)
     if args.table1:
-        return _table1(args)
-    policy = load_policy(args.policy, device=args.device, seed=args.seed)
+        return _table1(args, noise)
+    from .ablation import parse_names, zero_inputs
+
+    policy = zero_inputs(load_policy(args.policy, device=args.device, seed=args.seed),
+                         parse_names(args.zero_input))  # fmt: skip
     summary = evaluate(policy, episodes=args.episodes, head_height=args.head_height,
                        placement=args.placement, split=args.split, scene=args.scene,
-                       seed=args.seed, homes=args.homes, progress=not args.no_progress)  # fmt: skip
+                       seed=args.seed, homes=args.homes, progress=not args.no_progress,
+                       odometry_noise=noise)  # fmt: skip
     if args.json:
         print(json.dumps(summary))
     else:
@@ -167,7 +190,18 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def _table1(args: argparse.Namespace) -> int:
+def _odometry_noise(args: argparse.Namespace):
+    if args.odometry_noise is None:
+        return None
+    from egoseek.sim.body_sense import OdometryNoise
+
+    try:
+        return OdometryNoise.parse(args.odometry_noise)
+    except ValueError as exc:
+        raise CliError(f"--odometry-noise: {exc}") from None
+
+
+def _table1(args: argparse.Namespace, noise=None) -> int:
     from .policy import load_policy
     from .table1 import run_table1
 
@@ -191,7 +225,7 @@ def _table1(args: argparse.Namespace) -> int:
         if name != args.policy:
             rows[name] = load_policy(name, seed=args.seed)
     report = run_table1(rows, args.out, episodes=args.episodes, seed=args.seed, homes=args.homes,
-                        progress=not args.no_progress)  # fmt: skip
+                        progress=not args.no_progress, odometry_noise=noise)  # fmt: skip
     print(json.dumps(report) if args.json else (Path(args.out) / "table1.md").read_text())
     return 0
 

@@ -94,8 +94,9 @@ def evaluate_env(env, policy, episodes: int, seed: int = 0, progress: bool = Tru
 
 
 def eval_env(policy, *, head_height: float, placement: str, split: str = "train", scene=None,
-             homes: int = 50, seed: int = 0):  # fmt: skip
-    """The evaluation SearchEnv for one cell: fixed height, no vertical noise.
+             homes: int = 50, seed: int = 0, odometry_noise=None):  # fmt: skip
+    """The evaluation SearchEnv for one cell: fixed height, no vertical noise; the body's
+    odometry noisy by ``odometry_noise`` (``sim.body_sense.OdometryNoise`` or ``(xy, yaw)``).
 
     ``split`` picks the homes: ``train`` (seeds ``0..homes-1``, the CPU and paper recipes train
     in these) or ``held-out`` (seeds ``1000..1000+homes-1``, never trained on); ``scene`` (a mesh
@@ -115,15 +116,16 @@ def eval_env(policy, *, head_height: float, placement: str, split: str = "train"
     return SearchEnv(scene=scenes, head_height=head_height, placement=placement,
                      image_size=int(getattr(policy, "image_size", 84)), history=5,
                      randomize_height=False, height_noise=0.0, head_enabled=head_enabled,
-                     seed=seed, scene_cache=homes)  # fmt: skip
+                     seed=seed, scene_cache=homes, odometry_noise=odometry_noise)  # fmt: skip
 
 
 def evaluate(policy, *, episodes: int = 100, head_height: float = 1.65,
              placement: str = "no-cabinets", split: str = "train", scene=None, seed: int = 0,
-             homes: int = 50, progress: bool = True, episodes_out: list | None = None) -> dict:  # fmt: skip
+             homes: int = 50, progress: bool = True, episodes_out: list | None = None,
+             odometry_noise=None) -> dict:  # fmt: skip
     """One cell of the protocol; returns the ``eval --json`` dict."""
     env = eval_env(policy, head_height=head_height, placement=placement, split=split, scene=scene,
-                   homes=homes, seed=seed)  # fmt: skip
+                   homes=homes, seed=seed, odometry_noise=odometry_noise)  # fmt: skip
     try:
         return evaluate_env(env, policy, episodes, seed=seed, progress=progress,
                             desc=f"{placement} {head_height} m", episodes_out=episodes_out)  # fmt: skip

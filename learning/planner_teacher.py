@@ -12,9 +12,9 @@ frames and the same executed actions, and acts from its vector alone:
   aims its head at the estimate.
 
 Its action is a function of the memory's vector, the head angles and the last action, i.e. of
-what the student sees. It never reads the scene or the target (only odometry, ``info["state"]``).
-In the full-body loop it reads ``info`` as the learned policy does (``LearnedPolicy.prepare``):
-``action_from_odometry``, ``blocked`` and ``body_radius``.
+what the student sees. It never reads the scene or the target (only odometry, ``info["body"]``).
+In the full-body loop it reads the body's facts as the learned policy does
+(``LearnedPolicy.prepare``): ``action_from_odometry``, ``blocked`` and ``body_radius``.
 """
 
 from __future__ import annotations
@@ -66,13 +66,11 @@ class PlannerTeacher:
         self.scan_direction = 1.0
 
     def act(self, obs: dict, deterministic: bool = True, info: dict | None = None) -> np.ndarray:
-        if info is None or "state" not in info:
-            raise ValueError("PlannerTeacher needs info['state'] (odometry): pass info= to act()")
-        from .policy import read_body_info
+        from .policy import read_body_info, sensed_state
 
-        state = np.asarray(info["state"], float)
+        body, state = sensed_state(obs, info, "the planner searcher")
         memory = self.memory
-        self.last_action = read_body_info(memory, info, self.last_action)
+        self.last_action = read_body_info(memory, body, state, self.last_action)
         memory.observe(obs["depth"][0], obs["mask"], state, self.last_action)
         known, t_fwd, t_left, t_up, blocked, p_fwd, p_left, p_len, found = memory.vector
         path = (p_fwd, p_left, p_len * 10.0) if found else None

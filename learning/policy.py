@@ -14,7 +14,8 @@ A trained policy file (``policy.pt``, written by ``egoseek train`` next to its c
 replay buffer, and centre-cropped.
 
 A recipe with ``memory_size`` keeps an egocentric map (memory.py) across the calls of one episode:
-it needs ``info["state"]`` (odometry) at every ``act`` and forgets at ``reset``. ``fork()`` gives
+it needs ``info["body"]`` (a ``sim.body_sense.BodySense``: odometry, camera height) at every
+``act`` and forgets at ``reset``. ``fork()`` gives
 a copy with the same weights and its own copy of the memory (the replanner imagines with it).
 """
 
@@ -93,10 +94,16 @@ class LearnedPolicy:
 
             self.memory = EgoMemory.for_config(self.config)
         self.last_action = np.zeros(5, np.float32)  # what was executed last (the trainer sets it)
+        self.zeroed: frozenset[str] = frozenset()  # network inputs zeroed (learning/ablation.py)
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        """The network's inputs, by the names ``egoseek eval --zero-input`` takes."""
+        return network_input_names(self.config)
 
     @property
     def needs_state(self) -> bool:
-        """True when ``act`` needs ``info["state"]`` (a recipe with memory)."""
+        """True when ``act`` needs ``info["body"]`` (a recipe with memory)."""
         return self.memory is not None
 
     def fork(self) -> LearnedPolicy:
@@ -142,28 +149,25 @@ class LearnedPolicy:
     def prepare(self, obs: dict, info: dict | None = None) -> dict[str, np.ndarray]:
         """The network's observation (``network_obs``), the memory updated with this frame.
 
-        ``info["action_from_odometry"]`` (a body that is not the abstract agent: a character in
+        ``info["body"]`` (a ``BodySense``) gives the odometry the map is built with. Its
+        ``action_from_odometry`` (a body that is not the abstract agent: a character in
         the full-body loop, a robot): take the last action to be what the body did between the
         last two calls' states, not what was asked. Fetch cannot side-step and a gait lags its
         plan, so comparing the asked move with odometry would report blocked moves that were
-        not, and map obstacles where there are none. ``info["blocked"]`` (the replanner's
+        not, and map obstacles where there are none. ``blocked`` (the replanner's
         bumper: the body has not moved for a few cycles although asked to) keeps the asked move
         instead, so the memory marks the obstacle ahead as the abstract agent's would.
-        ``info["body_radius"]`` (metres; a body wider than the abstract agent's 0.25 m, such as
+        ``body_radius`` (metres; a body wider than the abstract agent's 0.25 m, such as
         fetch's 0.28 m base): the memory's path hint keeps that body's clearance, so it does not
         lead into gaps only the abstract agent fits through."""
         memory = None
         if self.memory is not None:
-            if info is None or "state" not in info:
-                raise PolicyError(
-                    f"policy {self.source or '(in memory)'} keeps a map and needs odometry: pass "
-                    "info={'state': [x, y, yaw, height, tilt, pan]} to act()"
-                )
-            state = np.asarray(info["state"], np.float64)
-            self.last_action = read_body_info(self.memory, info, self.last_action)
+            body, state = sensed_state(obs, info, self.source or "(in memory)")
+            self.last_action = read_body_info(self.memory, body, state, self.last_action)
             packed = self.memory.observe(obs["depth"][0], obs["mask"], state, self.last_action)
             memory = (packed, self.memory.vector.copy())
-        return network_obs(obs, self.config, memory, self.last_action)
+        prepared = network_obs(obs, self.config, memory, self.last_action)
+        return zero_network_inputs(prepared, self.zeroed) if self.zeroed else prepared
 
     def act(self, obs: dict, deterministic: bool = True, info: dict | None = None) -> np.ndarray:
         import torch
@@ -180,28 +184,32 @@ class LearnedPolicy:
         return self.last_action.copy()
 
 
-def read_body_info(memory, info: dict, asked: np.ndarray) -> np.ndarray:
-    """What a searcher keeping ``memory`` (an ``EgoMemory``) takes from the full-body loop's
-    ``info`` (``LearnedPolicy.prepare`` says why): ``body_radius`` goes to the path hint, and
-    the last move to record is what odometry says the body did since the memory's last state
-    (``action_from_odometry``, unless ``blocked``), else the ``asked`` one."""
-    if "body_radius" in info:
-        memory.body_radius = checked_radius(info["body_radius"])
-    from_odometry = info.get("action_from_odometry") and not info.get("blocked")
+def sensed_state(obs: dict, info: dict | None, who: str = "this policy"):
+    """``(BodySense, state)``: what ``info["body"]`` says of the body, and the abstract state
+    ``[x, y, yaw, height, tilt, pan]`` a memory integrates this frame at (odometry, nominal
+    camera height, the observation's head angles); a PolicyError when there is none."""
+    from egoseek.sim.body_sense import BodySense
+
+    body = None if info is None else info.get("body")
+    if not isinstance(body, BodySense):
+        raise PolicyError(
+            f"{who} keeps a map and needs odometry: pass info={{'body': BodySense(odometry=[x, y, "
+            "yaw], camera_height=h)}} to act() (SearchEnv's info has it)"
+        )
+    return body, body.state(obs["head"])
+
+
+def read_body_info(memory, body, state: np.ndarray, asked: np.ndarray) -> np.ndarray:
+    """What a searcher keeping ``memory`` (an ``EgoMemory``) takes from ``body`` (a
+    ``BodySense``; ``LearnedPolicy.prepare`` says why): ``body_radius`` goes to the path hint,
+    and the last move to record is what odometry says the body did since the memory's last
+    state (``action_from_odometry``, unless ``blocked``), else the ``asked`` one."""
+    if body.body_radius is not None:
+        memory.body_radius = float(body.body_radius)
+    from_odometry = body.action_from_odometry and not body.blocked
     if from_odometry and memory.last_state is not None:
-        return executed_action(memory.last_state, info["state"])
+        return executed_action(memory.last_state, state)
     return asked
-
-
-def checked_radius(value) -> float:
-    """``info["body_radius"]`` as a float, or a PolicyError saying what is wrong with it."""
-    try:
-        radius = float(value)
-    except (TypeError, ValueError):
-        radius = math.nan
-    if not 0.0 < radius < 2.0:
-        raise PolicyError(f"body_radius must be a body's radius in metres (0 to 2), got {value!r}")
-    return radius
 
 
 def executed_action(previous: np.ndarray, state: np.ndarray) -> np.ndarray:
@@ -235,6 +243,35 @@ def network_obs(obs: dict, cfg, memory: tuple[np.ndarray, np.ndarray] | None = N
     if cfg.previous_action:
         prepared["prev_action"] = last_action
     return prepared
+
+
+VECTOR_PARTS = {"target": slice(0, 4), "blocked": slice(4, 5), "hint": slice(5, 9)}
+"""Where each named part of the memory's vector sits (memory.VECTOR, then memory.PLANNER)."""
+
+
+def network_input_names(cfg) -> tuple[str, ...]:
+    """The names of the inputs a recipe's network has (``--zero-input``)."""
+    names = ["depth", "mask", "head"]
+    if cfg.memory_size:
+        names += ["map", "target", "blocked"] + (["hint"] if cfg.memory_planner else [])
+    if cfg.previous_action:
+        names.append("prev_action")
+    return tuple(names)
+
+
+def zero_network_inputs(prepared: dict[str, np.ndarray], names) -> dict[str, np.ndarray]:
+    """``network_obs``'s output with the named inputs zeroed."""
+    out = dict(prepared)
+    keys = {"depth": "depth", "mask": "mask", "head": "head", "map": "memory",
+            "prev_action": "prev_action"}  # fmt: skip
+    for name in names:
+        if name in VECTOR_PARTS:
+            vector = out["memory_vector"].copy()
+            vector[VECTOR_PARTS[name]] = 0.0
+            out["memory_vector"] = vector
+        else:
+            out[keys[name]] = np.zeros_like(out[keys[name]])
+    return out
 
 
 def policy_payload(

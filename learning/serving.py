@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from egoseek.messages import Action, ActReply, ActRequest, DepthImage, HeadState
+from egoseek.sim.body_sense import BodySense
 
 
 class PolicyServer:
@@ -26,7 +27,7 @@ class PolicyServer:
     def __init__(self, policy, history: int = 5, deterministic: bool = True):
         if getattr(policy, "name", "").startswith("frontier"):
             raise ValueError(
-                "the frontier baseline needs odometry (info['state']) and cannot serve the graph; "
+                "the frontier baseline keeps no fork of its map for imagined requests and cannot serve the graph; "
                 "use a trained policy (default or a policy.pt), random or noisy"
             )
         self.policy = policy
@@ -61,11 +62,11 @@ class PolicyServer:
                 f"ActRequest.imagine must be '', 'start' or 'continue', got {req.imagine!r}"
             )
         # the graph's body is a character or a robot, not the abstract agent (LearnedPolicy.prepare)
-        info = {"state": state, "action_from_odometry": True} if state.size else None
-        if info is not None and req.blocked:
-            info["blocked"] = True
-        if info is not None and req.body_radius:
-            info["body_radius"] = req.body_radius
+        info = None
+        if state.size:
+            body = BodySense.of_state(state, blocked=bool(req.blocked), action_from_odometry=True,
+                                      body_radius=req.body_radius or None)  # fmt: skip
+            info = {"body": body}
         policy = self._served_policy(int(req.episode), req.imagine)
         return ActReply(action=self._act(obs, bool(req.deterministic), info, policy))
 
@@ -116,8 +117,8 @@ class PolicyServer:
         if self.needs_state:  # odometry: where the frame was seen from
             from .memory import state_from_camera_pose
 
-            info = {"state": state_from_camera_pose(msg.camera_pose, msg.tilt, msg.pan),
-                    "action_from_odometry": True}  # fmt: skip
+            state = state_from_camera_pose(msg.camera_pose, msg.tilt, msg.pan)
+            info = {"body": BodySense.of_state(state, action_from_odometry=True)}
         action = self._act(obs, self.deterministic, info)
         return Action(stamp=msg.stamp, values=action, episode=msg.episode, step=msg.step)
 

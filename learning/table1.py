@@ -39,8 +39,9 @@ def cells(full: bool) -> list[tuple[str, float, str]]:
 
 
 def run_table1(rows: dict[str, object], out: str | Path, episodes: int = 100, seed: int = 0,
-               homes: int = 50, progress: bool = True) -> dict:  # fmt: skip
-    """Evaluate every row (name -> policy); the first row gets all heights. Writes the files."""
+               homes: int = 50, progress: bool = True, odometry_noise=None) -> dict:  # fmt: skip
+    """Evaluate every row (name -> policy); the first row gets all heights. Writes the files.
+    ``odometry_noise`` (``sim.body_sense.OdometryNoise``): every cell with that noise."""
     from tqdm import tqdm
 
     out = Path(out)
@@ -49,9 +50,12 @@ def run_table1(rows: dict[str, object], out: str | Path, episodes: int = 100, se
     results: dict[str, dict] = {name: {} for name in rows}
     for name, (split, height, placement) in tqdm(plan, desc="table1", disable=not progress):
         summary = evaluate(rows[name], episodes=episodes, head_height=height, placement=placement,
-                           split=split, seed=seed, homes=homes, progress=progress)  # fmt: skip
+                           split=split, seed=seed, homes=homes, progress=progress,
+                           odometry_noise=odometry_noise)  # fmt: skip
         results[name][f"{split} {height:.2f} {placement}"] = summary
-    report = {"episodes": episodes, "seed": seed, "homes": homes, "rows": results,
+    noise = [odometry_noise.xy, odometry_noise.yaw] if odometry_noise is not None else [0.0, 0.0]
+    report = {"episodes": episodes, "seed": seed, "homes": homes, "odometry_noise": noise,
+              "rows": results,
               "paper": {f"{h:.2f} {p}": v for (h, p), v in PAPER.items()}}  # fmt: skip
     (out / "table1.json").write_text(json.dumps(report, indent=2))
     (out / "table1.md").write_text(markdown(report))

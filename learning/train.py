@@ -324,7 +324,8 @@ def memory_builder(cfg: Config):
     builder = EgoMemory.for_config(cfg)
 
     def observe(obs, info, last_action):
-        packed = builder.observe(obs["depth"][0], obs["mask"], info["state"], last_action)
+        state = info["body"].state(obs["head"])
+        packed = builder.observe(obs["depth"][0], obs["mask"], state, last_action)
         return packed, builder.vector.copy()
 
     return observe

@@ -185,7 +185,8 @@ def run_abstract_episode(
     policy.reset(info)
     steps, done = 0, False
     while not done and steps < max_steps:
-        action = policy.act(obs, deterministic=True, info={**info, "body_radius": radius})
+        body = replace(info["body"], body_radius=radius)
+        action = policy.act(obs, deterministic=True, info={**info, "body": body})
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
         done = terminated or truncated

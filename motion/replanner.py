@@ -346,13 +346,12 @@ def policy_callable(policy, deterministic: bool = True, body_radius: float | Non
     says the body was ``blocked`` (``ReplannerConfig.stuck_cycles``). ``body_radius`` (the
     plans' radius, when wider than the abstract agent's): its memory's path hint keeps it."""
 
+    from egoseek.sim.body_sense import BodySense
+
     def act(obs: dict, state: np.ndarray) -> np.ndarray:
-        info = {"state": np.asarray(state), "action_from_odometry": True}
-        if obs.get("blocked"):
-            info["blocked"] = True
-        if body_radius is not None:
-            info["body_radius"] = body_radius
-        return policy.act(obs, deterministic=deterministic, info=info)
+        body = BodySense.of_state(state, blocked=bool(obs.get("blocked")),
+                                  action_from_odometry=True, body_radius=body_radius)  # fmt: skip
+        return policy.act(obs, deterministic=deterministic, info={"body": body})
 
     return act
 

@@ -28,6 +28,7 @@ import numpy as np
 import trimesh
 
 from egoseek.sim.agent import AbstractAgent, AgentConfig
+from egoseek.sim.body_sense import BodySense, Odometry, OdometryNoise
 from egoseek.sim.mask_features import FEATURE_SIZE, mask_features
 from egoseek.sim.render import DepthCamera, camera_pose_from_state
 
@@ -172,6 +173,12 @@ class SearchEnv(gym.Env):
         scene_cache: how many generated homes to keep.
         scene_repeat: episodes in a row on one home drawn from a pool (a reseeded reset
             always draws anew).
+        odometry_noise: the noise of the body's odometry (``sim.body_sense.OdometryNoise``, or
+            ``(xy, yaw)``: metres and radians per moving step); none by default.
+
+    ``info["body"]`` is what a searcher may know of its body (``BodySense``: odometry from the
+    episode's start, nominal camera height); ``info["state"]``, the exact pose, is the
+    simulator's, for scoring and for privileged teachers.
     """
 
     metadata = {"render_modes": []}
@@ -194,6 +201,7 @@ class SearchEnv(gym.Env):
         height_range: tuple[float, float] = (1.0, 1.8),
         scene_cache: int = 16,
         scene_repeat: int = 10,
+        odometry_noise: OdometryNoise | tuple[float, float] | None = None,
     ) -> None:
         if placement not in ("no-cabinets", "everywhere"):
             raise ValueError(f"unknown placement {placement!r}: use 'no-cabinets' or 'everywhere'")
@@ -214,6 +222,9 @@ class SearchEnv(gym.Env):
         self.target_mesh, self.target_name = _load_target_mesh(target)
         camera_kwargs = {"width": image_size, "height": image_size}
         self.scenes = SceneSource(scene, camera_kwargs, scene_cache, scene_repeat)
+        if odometry_noise is not None and not isinstance(odometry_noise, OdometryNoise):
+            odometry_noise = OdometryNoise(*odometry_noise)
+        self.odometry = Odometry(odometry_noise)
 
         size = self.image_size
         mask_low, mask_high = _mask_bounds()
@@ -260,6 +271,7 @@ class SearchEnv(gym.Env):
         self._base_height = float(height) if height is not None else self._draw_height(rng)
         start = self._draw_start(rng, options.get("start"))
         self.agent.reset(start)
+        self.odometry.reset(start[:3], self._odometry_rng(seed))
         body_radius = self.agent.config.radius + self.agent.margin
         self._geodesic = self.scene.free_space.geodesic_field(self.target[:2], body_radius)
         self._shortest = float(self._geodesic(start[:2])[0])
@@ -274,6 +286,7 @@ class SearchEnv(gym.Env):
         if self.agent is None:
             raise RuntimeError("call reset() before step()")
         self.agent.step(action)
+        self.odometry.update(self.agent.state[:3])
         self._steps += 1
         depth, mask = self._observe_state()
         self._depths[1:] = self._depths[:-1]  # shift the history in place, newest first
@@ -324,6 +337,15 @@ class SearchEnv(gym.Env):
         pose = _target_pose(placed, rng)
         self.camera.set_target(self.target_mesh, pose)
         self.target = pose[:3, 3].copy()
+
+    def _odometry_rng(self, seed: int | None) -> np.random.Generator | None:
+        """The noise's own generator, so that noise never changes the episode's other draws:
+        from the reset seed, or (an unseeded reset with noise) one draw of the env's."""
+        if seed is not None:
+            return np.random.default_rng([int(seed), 0x0D0])
+        if self.odometry.noise.enabled:
+            return np.random.default_rng(int(self.np_random.integers(2**63)))
+        return None
 
     def _draw_height(self, rng: np.random.Generator) -> float:
         if self.head_height is not None:
@@ -382,4 +404,5 @@ class SearchEnv(gym.Env):
             "steps": self._steps,
             "scene": self.scene.name,
             "height": self._base_height,
+            "body": BodySense(odometry=self.odometry.pose, camera_height=self._base_height),
         }

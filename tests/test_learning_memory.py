@@ -31,6 +31,11 @@ from egoseek.sim.render import camera_pose_from_state
 FREE, OBSTACLE, VISITED, TARGET = (1 << i for i in range(len(LAYERS)))
 
 
+def with_body(info: dict, **facts) -> dict:
+    """SearchEnv's ``info`` with the body's facts changed (what the full-body loop sets)."""
+    return {**info, "body": dataclasses.replace(info["body"], **facts)}
+
+
 def small_memory_cpu(**overrides):
     base = dict(hidden_dim=16, latent_dim=8, conv_filters=4, train_homes=1, eval_episodes=1,
                 log_every=20, total_steps=120, batch_size=8, demo_episodes=1,
@@ -186,7 +191,7 @@ def test_a_target_by_a_table_corner_is_approached_from_a_cell_the_body_fits_on()
 
 
 def test_the_path_hint_keeps_the_clearance_of_the_body_the_policy_drives(tmp_path):
-    """``info["body_radius"]`` (a body wider than the abstract agent) reaches the memory's path
+    """``BodySense.body_radius`` (a body wider than the abstract agent) reaches the memory's path
     hint, survives reset and fork; a radius that is not one is refused by name."""
     policy = memory_policy(tmp_path)
     env = make_env(policy.config, seed=0)
@@ -194,13 +199,13 @@ def test_the_path_hint_keeps_the_clearance_of_the_body_the_policy_drives(tmp_pat
     policy.reset(info)
     policy.act(obs, info=info)
     assert policy.memory.body_radius == 0.25  # the abstract agent's
-    policy.act(obs, info={**info, "body_radius": 0.28})
+    policy.act(obs, info=with_body(info, body_radius=0.28))
     assert policy.memory.body_radius == 0.28
     policy.reset(info)
     assert policy.fork().memory.body_radius == 0.28
-    for bad in (-0.1, 0.0, float("nan"), "wide", None):
-        with pytest.raises(PolicyError, match="body_radius"):
-            policy.act(obs, info={**info, "body_radius": bad})
+    for bad in (-0.1, 0.0, float("nan"), "wide"):
+        with pytest.raises(ValueError, match="body_radius"):
+            policy.act(obs, info=with_body(info, body_radius=bad))
     # one first frame (scenario 4 has furniture near the start), the hint planned for each body
     obs, info = env.reset(seed=4)
     hints = {}
@@ -329,10 +334,10 @@ def test_the_planner_teacher_reads_the_full_body_loops_info_as_the_student_does(
     obs, info = env.reset(seed=2)
     for loop, bumper, blocked in ((False, False, 1.0), (True, False, 0.0), (True, True, 1.0)):
         teacher.reset(info)
-        teacher.act(obs, info={"state": info["state"], "action_from_odometry": loop})
+        teacher.act(obs, info=with_body(info, action_from_odometry=loop))
         teacher.last_action = np.array([1.0, 1.0, 0, 0, 0], np.float32)  # asked; it stayed put
-        teacher.act(obs, info={"state": info["state"], "action_from_odometry": loop,
-                               "blocked": bumper, "body_radius": 0.28})  # fmt: skip
+        teacher.act(obs, info=with_body(info, action_from_odometry=loop, blocked=bumper,
+                                        body_radius=0.28))  # fmt: skip
         assert teacher.memory.vector[4] == blocked and teacher.memory.body_radius == 0.28
 
 
@@ -382,9 +387,9 @@ def test_a_body_that_is_not_the_abstract_agent_reports_no_phantom_blocks(tmp_pat
     obs, info = env.reset(seed=2)
     for from_odometry, blocked in ((False, 1.0), (True, 0.0)):
         policy.reset(info)
-        policy.act(obs, info={"state": info["state"], "action_from_odometry": from_odometry})
+        policy.act(obs, info=with_body(info, action_from_odometry=from_odometry))
         policy.last_action = np.array([0.0, 1.0, 0, 0, 0], np.float32)  # asked: a side-step
-        policy.act(obs, info={"state": info["state"], "action_from_odometry": from_odometry})
+        policy.act(obs, info=with_body(info, action_from_odometry=from_odometry))
         assert policy.memory.vector[4] == blocked  # the body stayed where it was
 
 
@@ -397,10 +402,9 @@ def test_the_replanners_bumper_makes_the_memory_mark_the_block(tmp_path):
     marks = {}
     for bumper in (False, True):
         policy.reset(info)
-        policy.act(obs, info={"state": info["state"], "action_from_odometry": True})
+        policy.act(obs, info=with_body(info, action_from_odometry=True))
         policy.last_action = np.array([1.0, 0.0, 0, 0, 0], np.float32)  # asked: a full step ahead
-        policy.act(obs, info={"state": info["state"], "action_from_odometry": True,
-                              "blocked": bumper})  # fmt: skip
+        policy.act(obs, info=with_body(info, action_from_odometry=True, blocked=bumper))
         assert policy.memory.vector[4] == float(bumper)
         marks[bumper] = int(policy.memory.map.obstacle_hits.sum())
     assert marks[True] > marks[False]
@@ -471,7 +475,7 @@ def test_replay_maps_equal_what_the_policy_builds(tmp_path):
     memory = EgoMemory.for_config(cfg)
     for i in range(n):
         last = trainer.demos.action[i - 1] if i else None
-        packed = memory.observe(obs["depth"][0], obs["mask"], info["state"], last)
+        packed = memory.observe(obs["depth"][0], obs["mask"], info["body"].state(obs["head"]), last)
         np.testing.assert_array_equal(packed, trainer.demos.memory[i])
         np.testing.assert_array_equal(memory.vector, trainer.demos.memory_vector[i])
         if i + 1 < n:

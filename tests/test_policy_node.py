@@ -114,7 +114,7 @@ def test_policy_server_keeps_the_history_like_search_env(policy_file):
 
 
 def test_policy_node_refuses_frontier_and_a_missing_policy(spawn_node, tmp_path):
-    with pytest.raises(ValueError, match="odometry"):
+    with pytest.raises(ValueError, match="frontier"):
         PolicyServer(load_policy("frontier"))
     with pytest.raises(PolicyError):
         load_policy(tmp_path / "missing.pt")
