@@ -72,9 +72,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     train = commands.add_parser("train", help="train a search policy (SAC + CURL)",
                                 description="Train the search policy with the paper's recipe or the CPU recipe.",
                                 epilog=TRAIN_EXAMPLES, formatter_class=fmt)  # fmt: skip
-    train.add_argument(
-        "--recipe", choices=("paper", "cpu"), default="cpu", help="cpu (default) or paper"
-    )
+    train.add_argument("--recipe", choices=("paper", "cpu", "search"), default="cpu",
+                       help="cpu (default), paper, or search (the learned searcher: goal_train.py)")  # fmt: skip
     train.add_argument("--out", required=True, help="run folder (checkpoint, policy, TensorBoard)")
     train.add_argument(
         "--steps", type=int, help="environment steps of SAC (paper: 750000; cpu: 0, imitation only)"
@@ -89,6 +88,10 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         "--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)"
     )
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    search = train.add_argument_group("--recipe search")
+    search.add_argument("--rounds", type=int, help="DAgger rounds (10)")
+    search.add_argument("--episodes-per-round", type=int, help="episodes played per round (40)")
+    search.add_argument("--updates-per-round", type=int, help="gradient steps per round (800)")
     train.set_defaults(func=_guarded(cmd_train))
 
     ev = commands.add_parser("eval", help="evaluate a policy with the paper's protocol",
@@ -150,6 +153,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         raise CliError("--device cuda: torch sees no CUDA device here; use --device cpu")
+    if args.recipe == "search":
+        return _train_search(args)
     cfg = RECIPES[args.recipe]()
     if args.steps is not None:
         cfg = dataclasses.replace(cfg, total_steps=args.steps)
@@ -158,6 +163,27 @@ def cmd_train(args: argparse.Namespace) -> int:
                      progress_bar=not args.no_progress)  # fmt: skip
     print(json.dumps({"out": str(args.out), "steps": progress.step, "episodes": progress.episode,
                       "wall_s": round(progress.wall_s, 1),
+                      "policy": str(Path(args.out) / "policy.pt")}))  # fmt: skip
+    return 0
+
+
+def _train_search(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from .goal_train import SearchRecipe, train_search
+
+    if args.no_head or args.steps is not None or args.device != "cpu":
+        raise CliError("--recipe search takes --rounds, --episodes-per-round and "
+                       "--updates-per-round (not --steps, --no-head or --device)")  # fmt: skip
+    changes = {k: v for k in ("rounds", "episodes_per_round", "updates_per_round")
+               if (v := getattr(args, k)) is not None}  # fmt: skip
+    for key, value in changes.items():
+        if value < 1:
+            raise CliError(f"--{key.replace('_', '-')} must be positive, got {value}")
+    recipe = dataclasses.replace(SearchRecipe(), **changes)
+    summary = train_search(recipe, args.out, seed=args.seed, resume=args.resume,
+                           progress_bar=not args.no_progress)  # fmt: skip
+    print(json.dumps({"out": str(args.out), **summary,
                       "policy": str(Path(args.out) / "policy.pt")}))  # fmt: skip
     return 0
 

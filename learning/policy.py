@@ -30,6 +30,7 @@ import numpy as np
 from .baselines import MAX_STEP, TEACHERS, NoisyPolicy, RandomPolicy, _wrap, make_teacher
 
 POLICY_FORMAT = "egoseek-policy/1"
+GOAL_POLICY_FORMAT = "egoseek-goal-policy/1"  # goal_policy.py: the learned searcher
 DEFAULT_POLICY = Path(__file__).parent / "policies" / "default.pt"
 BASELINES = ("random", "noisy", *TEACHERS)
 
@@ -134,10 +135,16 @@ class LearnedPolicy:
             ) from exc
         if isinstance(payload, dict) and "policy" in payload and "format" not in payload:
             payload = payload["policy"]  # a training checkpoint holds the policy too
-        if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
+        found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        if found == GOAL_POLICY_FORMAT:
+            from .goal_policy import load_goal_policy
+
+            return load_goal_policy(payload, str(path), device=device)
+        if found != POLICY_FORMAT:
             raise PolicyError(
-                f"{path} is not an egoseek policy (expected format {POLICY_FORMAT!r}); "
-                "pass the policy.pt or checkpoint.pt that `egoseek train` writes"
+                f"{path} is not an egoseek policy (expected format {GOAL_POLICY_FORMAT!r} or "
+                f"{POLICY_FORMAT!r}, found {found!r}); pass the policy.pt that `egoseek train` "
+                "writes"
             )
         return cls(payload, device=device, source=str(path))
 

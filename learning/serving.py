@@ -8,7 +8,10 @@ frame's episode changes), computes the mask features of the newest mask with the
 arrives, from the angles the frame was rendered at).
 
 A policy with memory (``needs_state``: a map built from its own frames and odometry) gets its
-odometry from the frame's camera pose when streaming, and from ``ActRequest.state`` when served;
+odometry from the body's executed motion: when streaming, the latest ``body/pose`` (BodyPose,
+what the motion generator or a robot's wheel odometry publishes; a body that never published
+one, a fixed pan-tilt rig, has not moved, at ``camera_height``), never the camera's true pose;
+when served, ``ActRequest.state`` (the replanner's states along the executed motion);
 requests of one ``episode`` share a memory, and imagined requests (``imagine``) act on a copy of
 it (``LearnedPolicy.fork``) so that the replanner's rollouts never enter it.
 """
@@ -17,14 +20,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from egoseek.messages import Action, ActReply, ActRequest, DepthImage, HeadState
+from egoseek.messages import Action, ActReply, ActRequest, BodyPose, DepthImage, HeadState
 from egoseek.sim.body_sense import BodySense
 
 
 class PolicyServer:
     """Wraps a policy (``load_policy``) for the policy node."""
 
-    def __init__(self, policy, history: int = 5, deterministic: bool = True):
+    def __init__(self, policy, history: int = 5, deterministic: bool = True,
+                 camera_height: float = 1.65):  # fmt: skip
         if getattr(policy, "name", "").startswith("frontier"):
             raise ValueError(
                 "the frontier baseline keeps no fork of its map for imagined requests and cannot serve the graph; "
@@ -36,6 +40,9 @@ class PolicyServer:
         self.frames: np.ndarray | None = None
         self.episode: int | None = None
         self.head: tuple[float, float] | None = None  # (tilt, pan) from head/state
+        self.body: BodyPose | None = None  # the latest body/pose: the body's odometry
+        self.camera_height = float(camera_height)
+        BodySense(odometry=np.zeros(3), camera_height=self.camera_height)  # checks the height
         self.needs_state = bool(getattr(policy, "needs_state", False))
         self.served_episode: int | None = None  # the episode of policy/act's memory
         self.imagined = None  # the fork imagined requests act on
@@ -88,6 +95,23 @@ class PolicyServer:
         if not msg.stale and np.isfinite([msg.tilt, msg.pan]).all():
             self.head = (float(msg.tilt), float(msg.pan))
 
+    def on_body(self, msg: BodyPose) -> None:
+        """``body/pose``: the body's executed motion (odometry) for the next frames."""
+        values = [msg.x, msg.y, msg.yaw, msg.height]
+        if not np.isfinite(values).all() or not 0.0 < msg.height < 3.0:
+            raise ValueError(f"BodyPose must be finite with a height of 0-3 m, got {values}")
+        self.body = msg
+
+    def odometry(self, msg: DepthImage) -> np.ndarray:
+        """The state ``[x, y, yaw, height, tilt, pan]`` frame ``msg`` was seen from, by the
+        body's odometry (the latest ``body/pose`` of the frame's episode)."""
+        body = self.body
+        if body is not None and body.episode == msg.episode:
+            pose = [body.x, body.y, body.yaw, body.height]
+        else:
+            pose = [0.0, 0.0, 0.0, self.camera_height]
+        return np.array([*pose, msg.tilt, msg.pan], np.float64)
+
     def on_depth(self, msg: DepthImage) -> Action:
         """``camera/depth`` -> the action for the observation that frame completes."""
         from egoseek.sim.mask_features import mask_features
@@ -114,10 +138,8 @@ class PolicyServer:
             "head": np.array([tilt, pan], np.float32),
         }
         info = None
-        if self.needs_state:  # odometry: where the frame was seen from
-            from .memory import state_from_camera_pose
-
-            state = state_from_camera_pose(msg.camera_pose, msg.tilt, msg.pan)
+        if self.needs_state:  # odometry: where the body's own motion says it is
+            state = self.odometry(msg)
             info = {"body": BodySense.of_state(state, action_from_odometry=True)}
         action = self._act(obs, self.deterministic, info)
         return Action(stamp=msg.stamp, values=action, episode=msg.episode, step=msg.step)

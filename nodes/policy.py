@@ -1,7 +1,8 @@
 """Policy node: the search policy in the graph (learning/serving.py does the work).
 
 Serves ``policy/act`` (ActRequest -> ActReply). With ``stream`` on, it also turns each
-``camera/depth`` frame (DepthImage), with the latest ``head/state`` (HeadState), into a
+``camera/depth`` frame (DepthImage), with the latest ``head/state`` (HeadState) and the
+body's odometry (the latest ``body/pose``, BodyPose; none: a body that does not move), into a
 ``policy/action`` (Action), keeping the depth history itself. Deterministic (the mean action)
 unless ``deterministic`` is false. A bad message is logged and dropped.
 """
@@ -13,6 +14,7 @@ PARAMS = {
     "history": 5,  # depth frames per observation
     "device": "cpu",  # cpu | cuda
     "seed": 0,  # for the random and noisy baselines
+    "camera_height": 1.65,  # streaming without body/pose (a fixed rig): the camera's height, m
     "threads": 1,  # torch CPU threads (0: torch's default); 1 leaves the other cores to the graph
 }
 
@@ -20,7 +22,7 @@ PARAMS = {
 def main() -> None:
     from egoseek.learning.policy import PolicyError, load_policy
     from egoseek.learning.serving import PolicyServer
-    from egoseek.messages import Action, ActReply, ActRequest, DepthImage, HeadState
+    from egoseek.messages import Action, ActReply, ActRequest, BodyPose, DepthImage, HeadState
     from egoseek.runtime import Node
 
     node = Node("policy")
@@ -31,7 +33,8 @@ def main() -> None:
         torch.set_num_threads(p["threads"])
     try:
         policy = load_policy(p["policy"], device=p["device"], seed=p["seed"])
-        server = PolicyServer(policy, history=p["history"], deterministic=p["deterministic"])
+        server = PolicyServer(policy, history=p["history"], deterministic=p["deterministic"],
+                              camera_height=p["camera_height"])  # fmt: skip
     except (PolicyError, ValueError) as exc:
         node.log.error("%s", exc)
         node.close()
@@ -48,6 +51,14 @@ def main() -> None:
 
         node.subscribe("camera/depth", DepthImage, on_depth)
         node.subscribe("head/state", HeadState, server.on_head)
+
+        def on_body(msg: BodyPose) -> None:
+            try:
+                server.on_body(msg)
+            except ValueError as exc:
+                node.log.warning("dropped a body/pose: %s", exc)
+
+        node.subscribe("body/pose", BodyPose, on_body)
     node.log.info("policy ready: %s (%s)", p["policy"], "streaming" if p["stream"] else "service")
     node.spin()
 

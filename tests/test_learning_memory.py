@@ -24,7 +24,7 @@ from egoseek.learning.policy import LearnedPolicy, PolicyError, policy_payload
 from egoseek.learning.sac_curl import SacCurl, cpu
 from egoseek.learning.serving import PolicyServer
 from egoseek.learning.train import Trainer, make_env, train
-from egoseek.messages import ActRequest, DepthImage
+from egoseek.messages import ActRequest, BodyPose, DepthImage
 from egoseek.sim.mask_features import mask_features
 from egoseek.sim.render import camera_pose_from_state
 
@@ -521,20 +521,28 @@ def test_policy_server_keeps_one_memory_per_episode_and_imagines_on_a_copy(tmp_p
         server.act_request(dataclasses.replace(request(obs, info, episode=2), body_radius=-1.0))
 
 
-def test_streaming_odometry_comes_from_the_frames_camera_pose(tmp_path):
+def test_streaming_odometry_comes_from_body_pose_never_the_camera_pose(tmp_path):
     policy = memory_policy(tmp_path)
-    server = PolicyServer(policy)
+    server = PolicyServer(policy, camera_height=1.2)
     env = make_env(policy.config, seed=0)
     obs, info = env.reset(seed=6)
     state = info["state"]
     depth = obs["depth"][0]
     mask = np.zeros(depth.shape, np.uint8)
-    msg = DepthImage(stamp=0.0, depth=depth, mask=mask, camera_pose=camera_pose_from_state(state),
+    wrong = camera_pose_from_state(state + np.array([3.0, -2.0, 1.0, 0.0, 0.0, 0.0]))
+    msg = DepthImage(stamp=0.0, depth=depth, mask=mask, camera_pose=wrong,
                      tilt=float(state[4]), pan=float(state[5]), episode=3)  # fmt: skip
-    server.on_depth(msg)
+    # no body/pose yet (a fixed rig): the body has not moved, at the configured height
+    np.testing.assert_array_equal(server.odometry(msg), [0, 0, 0, 1.2, state[4], state[5]])
+    server.on_body(BodyPose(0.0, *state[:4], episode=3))
+    server.on_depth(msg)  # the frame's camera pose is wrong on purpose: it must not be read
     expected = EgoMemory.for_config(policy.config)
     expected = expected.observe(depth, mask_features(mask), state)
     np.testing.assert_array_equal(policy.memory.egocentric(state), expected)
+    server.on_body(BodyPose(0.0, 1.0, 2.0, 0.5, 1.6, episode=2))  # another episode's: not used
+    np.testing.assert_array_equal(server.odometry(msg)[:4], [0, 0, 0, 1.2])
+    with pytest.raises(ValueError, match="BodyPose must be finite"):
+        server.on_body(BodyPose(0.0, float("nan"), 0.0, 0.0))
 
 
 def test_bench_train_reports_both_recipes_in_one_run():

@@ -1,0 +1,154 @@
+"""Turns the network's two choices into one abstract action: walk towards a cell, look at a cell.
+
+The learned searcher (``goal_policy.py``) decides *where to go* (a cell of its map) and *where to
+look* (another cell); this module only executes that step, as a motor skill would:
+
+- the body takes one step along the shortest way over the searcher's own fine grid
+  (``SearchMap.fine``) to the chosen cell (``way_to``: through seen floor and, optimistically,
+  unknown space), turning towards the way and side-stepping onto it; it stops short of the
+  target's estimate when the cell is the target;
+- the head turns towards the chosen cell, tilted at the highest point the map saw there (a table
+  top, a shelf) or at table height where it saw nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from .baselines import MAX_STEP, PAN_LIMITS, TILT_LIMITS, OccupancyMap, _wrap, grid_distances
+from .memory import PLAN_CELL, _nearest_reachable
+from .search_map import SearchMap
+
+WAY_MARGIN = 1.5
+"""Metres of unknown space around the seen area (and the goal) a way may cross."""
+ESCAPE_RADIUS = 0.4
+"""Within this of the body, cells too near mapped obstacles are passable (dearly)."""
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """How a chosen cell becomes a step (metres, radians)."""
+
+    stride: float = 0.6
+    """How far along the way each step aims (more than a step: the body then moves at full speed)."""
+    lookahead: float = 0.2
+    """The body turns towards the way's point this far ahead."""
+    approach_distance: float = 0.2
+    """Stop this far (horizontally) from the target's estimate."""
+    target_radius: float = 0.6
+    """A chosen cell this near the target's estimate means "go to the target"."""
+    walk_heading: float = 0.8
+    """Walk forward only when the way is within this of the body's heading (else turn first)."""
+    lateral: bool = True
+    """Side-step onto the way (False for a body that cannot: fetch)."""
+
+
+def way_to(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray) -> tuple[float, float, float] | None:
+    """``(forward, left, length)``: the unit body-frame direction of the point ``lookahead`` ahead
+    on the shortest way from map-frame ``state`` towards ``goal_xy`` over the fine grid, and the
+    way's length (m); None when nothing is seen yet.
+
+    The way is optimistic, as a person walking to a place not yet seen: unknown cells are
+    passable (at twice the cost of seen floor) within ``WAY_MARGIN`` of the seen area and the goal;
+    cells nearer than ``0.8 * body_radius`` to a mapped obstacle are not, nearer than
+    ``body_radius + 0.1`` they cost five times as much. When the goal cell cannot be reached
+    (inside furniture, behind mapped walls) the way leads to the reachable cell nearest it."""
+    fine = smap.fine
+    grid = fine.grid()
+    rows, cols = np.nonzero(grid != OccupancyMap.UNKNOWN)
+    if rows.size == 0:
+        return None
+    here, goal = fine.cells(state[:2]), fine.cells(goal_xy)
+    pad = int(round(WAY_MARGIN / PLAN_CELL))
+    r0 = max(0, min(rows.min(), here[0], goal[0]) - pad)
+    c0 = max(0, min(cols.min(), here[1], goal[1]) - pad)
+    r1 = max(rows.max(), here[0], goal[0]) + pad + 1
+    c1 = max(cols.max(), here[1], goal[1]) + pad + 1
+    crop = grid[r0:r1, c0:c1]
+    clearance = ndimage.distance_transform_edt(crop != OccupancyMap.OBSTACLE) * PLAN_CELL
+    cost = np.where(clearance > 0.8 * smap.body_radius, 1.0, np.inf)
+    cost[clearance <= smap.body_radius + 0.1] *= 5.0
+    cost[crop == OccupancyMap.UNKNOWN] *= 2.0
+    start = (int(here[0]) - r0, int(here[1]) - c0)
+    # The body stands where it stands: a map that puts obstacles at its side (a few cm of
+    # odometry error, a chair leg) must not wall it in. Near it, any cell not itself an
+    # obstacle is passable, dearly.
+    ij = np.indices(crop.shape)
+    near = np.hypot(ij[0] - start[0], ij[1] - start[1]) * PLAN_CELL <= ESCAPE_RADIUS
+    cost[near & ~np.isfinite(cost) & (crop != OccupancyMap.OBSTACLE)] = 20.0
+    cost[start] = 1.0
+    dist, pred = grid_distances(cost, start)
+    end, _ = _nearest_reachable(dist, (int(goal[0]) - r0, int(goal[1]) - c0), tie_break=0.1)
+    node, path = int(end[0]) * dist.shape[1] + int(end[1]), []
+    while node >= 0:
+        path.append(divmod(node, dist.shape[1]))
+        node = int(pred[node])
+    path = np.array(path[::-1], int)
+    if len(path) == 1:
+        return 0.0, 0.0, 0.0
+    path = path + (r0, c0)
+    length = float(np.hypot(*np.diff(path, axis=0).T).sum()) * PLAN_CELL
+    ahead = path[min(int(round(ExecutorConfig.lookahead / PLAN_CELL)), len(path) - 1)]
+    forward, left = smap.body_frame(state, fine.centre(*ahead))
+    norm = max(math.hypot(forward, left), 1e-6)
+    return forward / norm, left / norm, length
+
+
+def step_towards(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray, gaze_xy: np.ndarray,
+                 config: ExecutorConfig = ExecutorConfig()) -> np.ndarray:  # fmt: skip
+    """The normalised action ``[dx, dy, dyaw, dtilt, dpan]`` that walks the body at map-frame
+    ``state`` one step towards ``goal_xy`` and turns its head towards ``gaze_xy``."""
+    move, face = None, None
+    target = smap.target_xyz
+    to_target = None
+    if target is not None and math.dist(goal_xy, target[:2]) <= config.target_radius:
+        to_target = smap.body_frame(state, target[:2])
+    way = way_to(smap, state, goal_xy)
+    if to_target is not None:
+        distance = math.hypot(*to_target)
+        room = max(distance - config.approach_distance, 0.0)
+        if way is not None and way[2] > 0:
+            step = min(way[2], config.stride, room)
+            move = (way[0] * step, way[1] * step) if step > 0.02 else None
+        elif room > 0 and not smap.blocked:  # on the way's last cell: straight at it
+            step = min(config.stride, room)
+            move = (to_target[0] / distance * step, to_target[1] / distance * step)
+        if move is None:
+            face = math.atan2(to_target[1], to_target[0])
+    elif way is not None and way[2] > 0:
+        step = min(way[2], config.stride)
+        move = (way[0] * step, way[1] * step)
+    action = np.zeros(5)
+    if move is not None:
+        heading = math.atan2(move[1], move[0])
+        action[2] = heading / MAX_STEP[2]
+        if abs(heading) < config.walk_heading:
+            action[0] = move[0] / MAX_STEP[0]
+        action[1] = move[1] / MAX_STEP[1] if config.lateral else 0.0
+    elif face is not None:
+        action[2] = face / MAX_STEP[2]
+    action[:3] = np.clip(action[:3], -1.0, 1.0)
+    action[3:] = look_at(smap, state, gaze_xy, turn=float(action[2]) * MAX_STEP[2])
+    return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+
+def look_at(smap: SearchMap, state: np.ndarray, gaze_xy: np.ndarray, turn: float = 0.0):
+    """``[dtilt, dpan]`` (normalised) turning the head of the body at ``state`` towards the top
+    of what the map saw at ``gaze_xy`` (at the target's estimate, when the cell is the target's),
+    allowing for the body turning by ``turn`` this step."""
+    forward, left = smap.body_frame(state, gaze_xy)
+    distance = max(math.hypot(forward, left), 0.3)
+    pan = _wrap(math.atan2(left, forward) - turn)
+    target = smap.target_xyz
+    if target is not None and math.dist(gaze_xy, target[:2]) <= ExecutorConfig.target_radius:
+        height = float(target[2])  # the mask's estimate: look at the target itself
+    else:
+        height = smap.surface_height(gaze_xy)
+    tilt = math.atan2(height - state[3], distance)
+    tilt = min(max(tilt, TILT_LIMITS[0]), TILT_LIMITS[1])
+    pan = min(max(pan, PAN_LIMITS[0]), PAN_LIMITS[1])
+    return np.array([(tilt - state[4]) / MAX_STEP[3], (pan - state[5]) / MAX_STEP[4]])

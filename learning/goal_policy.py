@@ -1,0 +1,340 @@
+"""The learned searcher: a network that reads its own map and frames and picks where to go and
+where to look.
+
+Each step the policy
+
+1. integrates the newest depth frame and mask into its ``SearchMap`` at the pose its odometry
+   gives (``info["body"]``: the body's own dead reckoning from the episode's start, noisy on a
+   real body; never the simulator's pose), corrected by scan matching;
+2. runs ``GoalMapNet`` on what it sensed: the egocentric map layers around the body, the newest
+   depth frame, the mask features, the head angles, the camera height, the last action and the
+   map's target estimate. The network outputs two heatmaps over the window (2x2 blocks of map
+   cells: 0.6 m), where to go and where to look (the look one within ``gaze_radius``), and a
+   value;
+3. hands the two chosen cells to the executor (``executor.py``), which turns them into the
+   abstract action: one step along the way to the go cell, the head turned at the look cell.
+
+No planner output reaches the network (no path, no frontier, no distance computed by search):
+the map is what the camera saw, and the decision is the network's. The policy file is a
+``torch.save`` dict of tensors and plain values (``format`` ``egoseek-goal-policy/1``,
+``config``, ``net``, ``head_enabled``, ``recipe``, ``rounds``, ``seed``, ``wall_s``).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from .executor import ExecutorConfig, step_towards
+from .policy import GOAL_POLICY_FORMAT
+from .search_map import LAYERS, VECTOR, SearchMap
+
+INPUTS = ("depth", "map", "mask", "head", "height", "target", "blocked")
+"""The network's inputs, by the names ``egoseek eval --zero-input`` takes."""
+MASK_SIZE = 29  # sim/mask_features.py: 4 moments + a 5x5 grid of block sums
+
+
+@dataclass(frozen=True)
+class GoalNetConfig:
+    """The network and the map it reads (saved in the policy file)."""
+
+    map_size: int = 64
+    """Cells on a side of the egocentric map window."""
+    cell: float = 0.3
+    """Metres per map cell (the window spans ``map_size * cell``: 19.2 m)."""
+    depth_size: int = 42
+    """The newest depth frame is area-resized to this side."""
+    channels: tuple[int, int, int] = (16, 32, 64)
+    """U-Net widths at 1/2, 1/4 and 1/8 of the window."""
+    vector_hidden: int = 96
+    """Width of the vector inputs' embedding (mask, head, height, the map's target estimate)."""
+    gaze_radius: float = 5.0
+    """The look cell is chosen within this many metres (the camera sees 0.1-6 m)."""
+    executor: dict | None = None
+    """ExecutorConfig overrides (``lateral`` False for a body that cannot side-step)."""
+
+    def to_dict(self) -> dict:
+        out = asdict(self)
+        out["channels"] = list(self.channels)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> GoalNetConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown goal-network settings {sorted(unknown)}")
+        data = dict(data)
+        if "channels" in data:
+            data["channels"] = tuple(int(c) for c in data["channels"])
+        return cls(**data)
+
+    @property
+    def out_size(self) -> int:
+        """Choice cells on a side: the network picks among 2x2 blocks of map cells."""
+        return self.map_size // 2
+
+    @property
+    def out_cell(self) -> float:
+        return 2 * self.cell
+
+    @property
+    def vector_size(self) -> int:
+        return MASK_SIZE + 2 + 1 + len(VECTOR)
+
+
+def build_net(cfg: GoalNetConfig):
+    """A ``GoalMapNet`` (torch imported only here)."""
+    import torch
+    from torch import nn
+
+    def conv(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
+        return nn.Sequential(nn.Conv2d(cin, cout, 3, stride, 1), nn.ReLU())
+
+    class GoalMapNet(nn.Module):
+        """Map layers + coordinates -> a small U-Net; the depth CNN's and the vector MLP's
+        features join at the bottleneck (1/8 of the window); two logit maps (go, look) at half
+        the window's resolution, and a value."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            c1, c2, c3 = cfg.channels
+            self.down1 = nn.Sequential(conv(len(LAYERS) + 3, c1, 2), conv(c1, c1))
+            self.down2 = nn.Sequential(conv(c1, c2, 2), conv(c2, c2))
+            self.down3 = nn.Sequential(conv(c2, c3, 2), conv(c3, c3))
+            self.depth = nn.Sequential(
+                nn.Conv2d(1, 16, 5, 2, 2), nn.ReLU(), nn.Conv2d(16, 32, 3, 2, 1), nn.ReLU(),
+                nn.Conv2d(32, 32, 3, 2, 1), nn.ReLU(), nn.AdaptiveAvgPool2d(3), nn.Flatten(),
+                nn.Linear(32 * 9, 64), nn.ReLU())  # fmt: skip
+            self.vector = nn.Sequential(nn.Linear(cfg.vector_size, cfg.vector_hidden), nn.ReLU(),
+                                        nn.Linear(cfg.vector_hidden, cfg.vector_hidden), nn.ReLU())  # fmt: skip
+            joined = 64 + cfg.vector_hidden
+            self.join = nn.Conv2d(c3 + joined, c3, 1)
+            self.up3 = conv(c3 + c2, c2)
+            self.up2 = conv(c2 + c1, c1)
+            self.logits = nn.Conv2d(c1, 2, 1)
+            self.value = nn.Sequential(nn.Linear(c3 + joined, 64), nn.ReLU(), nn.Linear(64, 1))
+            axis = torch.linspace(-1.0, 1.0, cfg.map_size)
+            rows, cols = torch.meshgrid(axis, axis, indexing="ij")
+            coords = torch.stack([rows, cols, torch.sqrt(rows**2 + cols**2)])
+            self.register_buffer("coords", coords[None], persistent=False)
+
+        def forward(self, maps, depth, vector):
+            b = maps.shape[0]
+            x1 = self.down1(torch.cat([maps, self.coords.expand(b, -1, -1, -1)], 1))
+            x2 = self.down2(x1)
+            x3 = self.down3(x2)
+            joined = torch.cat([self.depth(depth), self.vector(vector)], 1)
+            pooled = torch.cat([x3.mean((2, 3)), joined], 1)
+            grid = joined[:, :, None, None].expand(-1, -1, x3.shape[2], x3.shape[3])
+            x3 = torch.relu(self.join(torch.cat([x3, grid], 1)))
+            up = nn.functional.interpolate
+            y = self.up3(torch.cat([up(x3, scale_factor=2.0), x2], 1))
+            y = self.up2(torch.cat([up(y, scale_factor=2.0), x1], 1))
+            y = self.logits(y)
+            return y[:, 0].flatten(1), y[:, 1].flatten(1), self.value(pooled)[:, 0]
+
+    return GoalMapNet()
+
+
+def cell_centres(cfg: GoalNetConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(forward, left) metres from the body of the centre of each choice cell ``[n, n]``: the
+    window's cells in 2x2 blocks (``out_size`` a side, ``out_cell`` metres), row 0 ahead."""
+    offsets = (cfg.map_size // 2 - 0.5 - 2 * np.arange(cfg.out_size)) * cfg.cell
+    return np.meshgrid(offsets, offsets, indexing="ij")
+
+
+def cell_index(cfg: GoalNetConfig, forward: float, left: float) -> int:
+    """The flat index of the choice cell nearest (forward, left), clipped to the window."""
+    first = (cfg.map_size // 2 - 0.5) * cfg.cell
+    row = min(max(int(round((first - forward) / cfg.out_cell)), 0), cfg.out_size - 1)
+    col = min(max(int(round((first - left) / cfg.out_cell)), 0), cfg.out_size - 1)
+    return row * cfg.out_size + col
+
+
+def cell_point(cfg: GoalNetConfig, state: np.ndarray, index: int) -> np.ndarray:
+    """Map-frame xy of choice cell ``index`` seen from map-frame ``state``."""
+    forward, left = (a.ravel()[index] for a in cell_centres(cfg))
+    c, s = math.cos(state[2]), math.sin(state[2])
+    return np.array([state[0] + c * forward - s * left, state[1] + s * forward + c * left])
+
+
+def gaze_disc(cfg: GoalNetConfig) -> np.ndarray:
+    """Flat bool ``[out_size**2]``: the cells the look head may choose (within ``gaze_radius``)."""
+    forward, left = cell_centres(cfg)
+    return (np.hypot(forward, left) <= cfg.gaze_radius).ravel()
+
+
+def sensed_inputs(smap: SearchMap, state: np.ndarray, obs: dict, cfg: GoalNetConfig) -> dict[str, np.ndarray]:
+    """The network's inputs at map-frame ``state`` (what ``GoalMapPolicy`` and the trainer
+    store): ``map`` uint8 ``[C, N, N]`` (layers x 255), ``depth`` uint8 ``[1, D, D]``,
+    ``vector`` float32 (mask, head, height, the map's ``VECTOR``).
+
+    The last action is not among them: in the teacher's steps it points at the target, and a
+    student given it learns to keep going the way it went (the copycat problem of imitation).
+    The ``goal`` layer is the student's own last choice, in training as when it acts."""
+    from .policy import resize_depth
+    from .replay import to_uint8
+
+    layers = smap.egocentric(state)
+    depth = resize_depth(np.asarray(obs["depth"][:1], np.float32), cfg.depth_size)
+    vector = np.concatenate([
+        np.asarray(obs["mask"], np.float32),
+        np.asarray(obs["head"], np.float32),
+        np.array([state[3] / 2.0], np.float32),
+        smap.vector(state),
+    ])  # fmt: skip
+    return {"map": to_uint8(np.clip(layers, 0.0, 1.0)), "depth": to_uint8(depth), "vector": vector}
+
+
+VECTOR_SLICES = {
+    "mask": slice(0, MASK_SIZE),
+    "head": slice(MASK_SIZE, MASK_SIZE + 2),
+    "height": slice(MASK_SIZE + 2, MASK_SIZE + 3),
+    "target": slice(MASK_SIZE + 3, MASK_SIZE + 7),
+    "blocked": slice(MASK_SIZE + 7, MASK_SIZE + 9),  # blocked, and the mask shows it now
+}
+
+
+def zero_inputs(inputs: dict[str, np.ndarray], names) -> dict[str, np.ndarray]:
+    """``sensed_inputs``'s output with the named ``INPUTS`` zeroed (the ablations)."""
+    out = {k: v.copy() for k, v in inputs.items()}
+    for name in names:
+        if name in ("map", "depth"):
+            out[name][:] = 0
+        else:
+            out["vector"][..., VECTOR_SLICES[name]] = 0.0
+    return out
+
+
+def to_tensors(batch: dict[str, np.ndarray], device):
+    """uint8/float arrays (a leading batch axis) -> the network's float tensors."""
+    import torch
+
+    maps = torch.as_tensor(batch["map"], device=device).float() / 255.0
+    depth = torch.as_tensor(batch["depth"], device=device).float() / 255.0
+    vector = torch.as_tensor(batch["vector"], device=device).float()
+    return maps, depth, vector
+
+
+class GoalMapPolicy:
+    """A trained ``GoalMapNet`` with its map and executor; the policy interface of load_policy."""
+
+    name = "learned"
+
+    def __init__(self, payload: dict, device: str = "cpu", source: str = ""):
+        import torch
+
+        self.config = GoalNetConfig.from_dict(payload["config"])
+        self.meta = {k: v for k, v in payload.items() if k not in ("net", "config")}
+        self.source = source
+        self.head_enabled = bool(payload.get("head_enabled", True))
+        self.device = torch.device(device)
+        self.net = build_net(self.config).to(self.device).eval()
+        self.net.load_state_dict(payload["net"])
+        self.executor = ExecutorConfig(**(self.config.executor or {}))
+        self.disc = gaze_disc(self.config)
+        self.rng = np.random.default_rng(int(payload.get("seed", 0)))
+        self.smap = SearchMap(self.config.map_size, self.config.cell)
+        self.last_action = np.zeros(5, np.float32)
+        self.last_odometry: np.ndarray | None = None
+        self.zeroed: frozenset[str] = frozenset()
+        self.last_choice: dict | None = None  # the last step's cells and value (viewer, tests)
+
+    input_names = INPUTS
+    image_size = 84
+    needs_state = True
+
+    def reset(self, info: dict | None = None) -> None:
+        self.smap.reset()
+        self.last_action = np.zeros(5, np.float32)
+        self.last_odometry = None
+        self.last_choice = None
+
+    def fork(self) -> GoalMapPolicy:
+        """A copy sharing the weights, with its own copy of the map (the replanner imagines)."""
+        twin = copy.copy(self)
+        twin.smap = copy.deepcopy(self.smap)
+        twin.last_action = self.last_action.copy()
+        twin.rng = copy.deepcopy(self.rng)
+        return twin
+
+    def observe(self, obs: dict, info: dict | None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Integrate this frame; the map-frame state and the network's inputs."""
+        from .policy import executed_action, sensed_state
+
+        body, state = sensed_state(obs, info, self.source or "the learned searcher")
+        if body.body_radius is not None:
+            self.smap.body_radius = float(body.body_radius)
+        from_odometry = body.action_from_odometry and not body.blocked
+        if from_odometry and self.last_odometry is not None:  # policy.py: LearnedPolicy.prepare
+            self.last_action = executed_action(self.last_odometry, state)
+        self.last_odometry = state
+        state = self.smap.observe(obs["depth"][0], obs["mask"], state, self.last_action)
+        if body.blocked:
+            self.smap.blocked = True
+        inputs = sensed_inputs(self.smap, state, obs, self.config)
+        return state, zero_inputs(inputs, self.zeroed) if self.zeroed else inputs
+
+    def choose(self, inputs: dict[str, np.ndarray], deterministic: bool = True) -> tuple[int, int]:
+        """The go and look cells (flat indices of the egocentric window)."""
+        import torch
+
+        tensors = to_tensors({k: v[None] for k, v in inputs.items()}, self.device)
+        with torch.no_grad():
+            goal, gaze, value = self.net(*tensors)
+        goal = goal[0].cpu().numpy().astype(np.float64)
+        gaze = np.where(self.disc, gaze[0].cpu().numpy().astype(np.float64), -np.inf)
+        if deterministic:
+            g, k = int(np.argmax(goal)), int(np.argmax(gaze))
+        else:
+            g, k = (int(self.rng.choice(v.size, p=softmax(v))) for v in (goal, gaze))
+        self.last_choice = {"goal": g, "gaze": k, "value": float(value[0])}
+        return g, k
+
+    def act(self, obs: dict, deterministic: bool = True, info: dict | None = None) -> np.ndarray:
+        state, inputs = self.observe(obs, info)
+        goal_cell, gaze_cell = self.choose(inputs, deterministic)
+        return self.execute(state, goal_cell, gaze_cell)
+
+    def execute(self, state: np.ndarray, goal_cell: int, gaze_cell: int,
+                chosen: int | None = None) -> np.ndarray:  # fmt: skip
+        """The abstract action walking towards ``goal_cell`` and looking at ``gaze_cell``;
+        the map's ``goal`` layer remembers ``chosen`` (the network's own go cell, when another
+        one is executed: the trainer's teacher steps), else ``goal_cell``."""
+        goal_xy = cell_point(self.config, state, goal_cell)
+        gaze_xy = cell_point(self.config, state, gaze_cell)
+        self.smap.goal = goal_xy if chosen is None else cell_point(self.config, state, chosen)
+        if self.head_enabled:
+            action = step_towards(self.smap, state, goal_xy, gaze_xy, self.executor)
+        else:
+            action = step_towards(self.smap, state, goal_xy, goal_xy, self.executor)
+            action[3:] = 0.0
+        self.last_action = action
+        return action.copy()
+
+
+def softmax(logits: np.ndarray) -> np.ndarray:
+    z = logits - logits[np.isfinite(logits)].max()
+    p = np.where(np.isfinite(z), np.exp(z), 0.0)
+    return p / p.sum()
+
+
+def load_goal_policy(payload: dict, path: str, device: str = "cpu") -> GoalMapPolicy:
+    """A ``GoalMapPolicy`` from a ``torch.load``-ed policy file, or a PolicyError naming what is
+    missing."""
+    from .policy import PolicyError
+
+    missing = [k for k in ("config", "net") if k not in payload]
+    if missing:
+        raise PolicyError(f"{path}: a {GOAL_POLICY_FORMAT} file needs {missing}; it has "
+                          f"{sorted(payload)}")  # fmt: skip
+    try:
+        return GoalMapPolicy(payload, device=device, source=str(path))
+    except (RuntimeError, ValueError, TypeError) as exc:
+        first = str(exc).splitlines()[0]
+        raise PolicyError(f"{path}: its weights do not fit this version's goal network "
+                          f"({first}); retrain with `egoseek train --recipe search`") from None  # fmt: skip

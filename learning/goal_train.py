@@ -1,0 +1,292 @@
+"""The learned searcher's recipe (``egoseek train --recipe search``): DAgger from a privileged
+teacher, on homes the policy will never be evaluated in.
+
+The teacher knows where the target is (``info["target"]`` and the body's true pose: privileged,
+training time only). Its labels are the cell of the target in the body's egocentric window (where
+to go; clipped to the window's edge when farther) and, for the head, the same cell, or the cell
+``gaze_radius`` towards it when farther. The student sees only what the body senses
+(``goal_policy.sensed_inputs``), so to match the teacher it must learn where a target is likely
+to be given what the map shows so far: unexplored rooms, table tops not yet looked at, the
+mask's first glimpse. Each round plays ``episodes_per_round`` episodes in which each step is the
+teacher's with probability ``beta ** round`` (round 0: all teacher), else the student's; every
+step's inputs are stored with the teacher's labels, and the network is trained on all the
+rounds so far (cross-entropy on both heatmaps). Each episode draws its odometry noise from
+``odometry_noise`` (domain randomisation for the noisy protocol).
+
+``train_search(recipe, out)`` writes ``out/checkpoint.pt`` (net, optimiser, round: resumable at
+round ends, a resumed run equals an uninterrupted one), ``out/dataset.npz`` (the aggregated
+steps), ``out/policy.pt`` (the policy, ``goal_policy.py``) and ``out/tb/`` (TensorBoard).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .goal_policy import (
+    GOAL_POLICY_FORMAT,
+    GoalMapPolicy,
+    GoalNetConfig,
+    build_net,
+    cell_index,
+    gaze_disc,
+)
+
+CHECKPOINT, DATASET, POLICY = "checkpoint.pt", "dataset.npz", "policy.pt"
+SEARCH_CHECKPOINT_FORMAT = "egoseek-search-checkpoint/1"
+
+
+@dataclass(frozen=True)
+class SearchRecipe:
+    """Hyperparameters of the learned searcher's DAgger recipe."""
+
+    net: GoalNetConfig = field(default_factory=GoalNetConfig)
+    """The network and its map (saved in the policy)."""
+    train_homes: int = 50
+    """Procedural homes ``0..train_homes-1`` (evaluation's held-out homes are 1000-1049)."""
+    height_range: tuple[float, float] = (0.4, 1.8)
+    """Camera heights drawn per episode (Table 1 evaluates 0.45, 1.05 and 1.65 m)."""
+    height_noise: float = 0.0
+    """Per-step camera height noise (m). The map takes the camera at its nominal height, so
+    noise here puts the floor among the obstacles; evaluation has none."""
+    placement: str = "everywhere"
+    """Where targets are placed (section 6.1's training placement: cabinets included)."""
+    odometry_noise: tuple[tuple[float, float], ...] = ((0.0, 0.0), (0.02, 0.02), (0.03, 0.03))
+    """Per-episode odometry noise (xy m, yaw rad per moving step), drawn uniformly."""
+    rounds: int = 10
+    """DAgger rounds (round 0 is the teacher alone)."""
+    episodes_per_round: int = 40
+    """Episodes played per round."""
+    beta: float = 0.5
+    """The teacher acts with probability ``beta ** round`` at each step."""
+    updates_per_round: int = 800
+    """Gradient steps after each round, on everything gathered so far."""
+    batch_size: int = 32
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    gaze_weight: float = 0.5
+    """Weight of the look head's cross-entropy against the go head's."""
+    max_steps: int = 100
+    """Episode length (T_max, as evaluation)."""
+
+    def to_dict(self) -> dict:
+        out = asdict(self)
+        out["net"] = self.net.to_dict()
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> SearchRecipe:
+        data = dict(data)
+        data["net"] = GoalNetConfig.from_dict(data["net"])
+        data["height_range"] = tuple(data["height_range"])
+        data["odometry_noise"] = tuple(tuple(n) for n in data["odometry_noise"])
+        return cls(**data)
+
+
+SMOKE = SearchRecipe(rounds=2, episodes_per_round=2, updates_per_round=3, batch_size=4,
+                     train_homes=2, max_steps=12)  # fmt: skip
+"""A recipe small enough for the tests (seconds)."""
+
+
+def teacher_cells(policy: GoalMapPolicy, true_state: np.ndarray, target: np.ndarray) -> tuple[int, int]:
+    """The privileged labels: flat indices of the go cell (the target's cell in the body's
+    window, clipped to it) and the look cell (the target's, or ``gaze_radius`` towards it)."""
+    cfg = policy.config
+    dx, dy = target[0] - true_state[0], target[1] - true_state[1]
+    c, s = math.cos(true_state[2]), math.sin(true_state[2])
+    forward, left = c * dx + s * dy, -s * dx + c * dy
+    reach = (cfg.map_size // 2 - 1) * cfg.cell
+    scale = min(1.0, reach / max(abs(forward), abs(left), 1e-9))
+    goal = cell_index(cfg, forward * scale, left * scale)
+    shrink = min(1.0, (cfg.gaze_radius - cfg.out_cell) / max(math.hypot(forward, left), 1e-9))
+    gaze = cell_index(cfg, forward * shrink, left * shrink)
+    if not policy.disc[gaze]:  # a target under the body: the disc's centre
+        gaze = cell_index(cfg, 0.0, 0.0)
+    return goal, gaze
+
+
+def make_search_env(recipe: SearchRecipe, seed: int):
+    from egoseek.sim import SearchEnv
+
+    return SearchEnv(scene=list(range(recipe.train_homes)), scene_cache=recipe.train_homes,
+                     image_size=84, history=5, placement=recipe.placement, randomize_height=True,
+                     height_range=recipe.height_range, height_noise=recipe.height_noise, seed=seed, max_steps=recipe.max_steps)  # fmt: skip
+
+
+def play_round(policy: GoalMapPolicy, env, recipe: SearchRecipe, seed: int, round_index: int,
+               progress=None) -> tuple[dict[str, np.ndarray], dict]:  # fmt: skip
+    """One DAgger round's episodes: every step's inputs and labels, and the round's stats."""
+    from egoseek.sim.body_sense import OdometryNoise
+
+    from .train import episode_seed
+
+    rng = np.random.default_rng([seed, 7, round_index])
+    beta = recipe.beta**round_index
+    steps: dict[str, list] = {"map": [], "depth": [], "vector": [], "goal": [], "gaze": []}
+    successes, teacher_steps, total = 0, 0, 0
+    for e in range(recipe.episodes_per_round):
+        env.odometry.noise = OdometryNoise(*recipe.odometry_noise[rng.integers(len(recipe.odometry_noise))])
+        obs, info = env.reset(seed=episode_seed(seed, round_index * 10_000 + e, stream=2))
+        policy.reset(info)
+        done = False
+        while not done:
+            state, inputs = policy.observe(obs, info)
+            goal, gaze = teacher_cells(policy, info["state"], info["target"])
+            for key in ("map", "depth", "vector"):
+                steps[key].append(inputs[key])
+            steps["goal"].append(goal)
+            steps["gaze"].append(gaze)
+            own_goal, own_gaze = policy.choose(inputs)
+            if rng.random() < beta:
+                teacher_steps += 1
+            else:
+                goal, gaze = own_goal, own_gaze
+            action = policy.execute(state, goal, gaze, chosen=own_goal)
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+            total += 1
+        successes += bool(info["success"])
+        if progress is not None:
+            progress.update(1)
+    data = {k: np.stack(v) if k in ("map", "depth", "vector") else np.asarray(v, np.int64)
+            for k, v in steps.items()}  # fmt: skip
+    stats = {"behaviour_success": successes / recipe.episodes_per_round, "beta": beta,
+             "teacher_share": teacher_steps / max(total, 1), "steps": total}  # fmt: skip
+    return data, stats
+
+
+def fit(net, optimiser, data: dict[str, np.ndarray], recipe: SearchRecipe, rng: np.random.Generator,
+        disc: np.ndarray) -> dict:  # fmt: skip
+    """``updates_per_round`` gradient steps on ``data``; mean losses and go-cell accuracy."""
+    import torch
+    import torch.nn.functional as F
+
+    from .goal_policy import to_tensors
+
+    net.train()
+    mask = torch.as_tensor(~disc)
+    totals = {"goal_loss": 0.0, "gaze_loss": 0.0, "goal_accuracy": 0.0}
+    n = len(data["goal"])
+    for _ in range(recipe.updates_per_round):
+        idx = rng.integers(0, n, recipe.batch_size)
+        maps, depth, vector = to_tensors({k: data[k][idx] for k in ("map", "depth", "vector")}, "cpu")
+        goal_logits, gaze_logits, _ = net(maps, depth, vector)
+        goal = torch.as_tensor(data["goal"][idx])
+        gaze = torch.as_tensor(data["gaze"][idx])
+        goal_loss = F.cross_entropy(goal_logits, goal)
+        gaze_loss = F.cross_entropy(gaze_logits.masked_fill(mask, -1e9), gaze)
+        loss = goal_loss + recipe.gaze_weight * gaze_loss
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        totals["goal_loss"] += goal_loss.item()
+        totals["gaze_loss"] += gaze_loss.item()
+        totals["goal_accuracy"] += float((goal_logits.argmax(1) == goal).float().mean())
+    net.eval()
+    return {k: v / recipe.updates_per_round for k, v in totals.items()}
+
+
+def policy_payload(net, recipe: SearchRecipe, *, rounds: int, seed: int, wall_s: float) -> dict:
+    return {
+        "format": GOAL_POLICY_FORMAT,
+        "config": recipe.net.to_dict(),
+        "net": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
+        "recipe": "search",
+        "rounds": int(rounds),
+        "seed": int(seed),
+        "head_enabled": True,
+        "wall_s": float(wall_s),
+    }
+
+
+def _save(out: Path, name: str, payload) -> None:
+    import torch
+
+    tmp = out / (name + ".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, out / name)  # a run killed while saving keeps the old file
+
+
+def _load_checkpoint(out: Path, recipe: SearchRecipe) -> dict:
+    import torch
+
+    from .policy import PolicyError
+
+    path = out / CHECKPOINT
+    if not path.is_file():
+        raise FileNotFoundError(f"--resume: no {path}; start without --resume")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same advice
+        raise PolicyError(f"{path} is not a search-recipe checkpoint ({str(exc).splitlines()[0]})") from None
+    found = state.get("format") if isinstance(state, dict) else type(state).__name__
+    if found != SEARCH_CHECKPOINT_FORMAT:
+        raise PolicyError(f"{path}: expected a {SEARCH_CHECKPOINT_FORMAT!r} checkpoint, found "
+                          f"{found!r}; resume it with the recipe that wrote it, or start a new --out")  # fmt: skip
+    if state["recipe"] != recipe.to_dict():
+        raise PolicyError(f"{path} was written by another search recipe; start a new --out")
+    return state
+
+
+def train_search(recipe: SearchRecipe, out: str | Path, *, seed: int = 0, resume: bool = False,
+                 progress_bar: bool = True) -> dict:  # fmt: skip
+    """Run (or resume) the recipe into ``out``; the final round's summary."""
+    import torch
+    from torch.utils.tensorboard import SummaryWriter
+    from tqdm import tqdm
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(seed)
+    net = build_net(recipe.net)
+    optimiser = torch.optim.AdamW(net.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
+    start_round, wall_s, data, summary = 0, 0.0, None, {}
+    if resume:
+        state = _load_checkpoint(out, recipe)
+        net.load_state_dict(state["net"])
+        optimiser.load_state_dict(state["optimiser"])
+        start_round, wall_s = int(state["round"]), float(state["wall_s"])
+        with np.load(out / DATASET) as stored:
+            data = {k: stored[k] for k in stored.files}
+    policy = GoalMapPolicy(policy_payload(net, recipe, rounds=start_round, seed=seed, wall_s=0.0))
+    policy.net = net.eval()  # the student plays with the weights being trained
+    env = make_search_env(recipe, seed)
+    writer = SummaryWriter(str(out / "tb"))
+    disc = gaze_disc(recipe.net)
+    episodes = (recipe.rounds - start_round) * recipe.episodes_per_round
+    bar = tqdm(total=episodes, desc="search recipe (episodes)", disable=not progress_bar,
+               dynamic_ncols=True)  # fmt: skip
+    try:
+        for r in range(start_round, recipe.rounds):
+            started = time.perf_counter()
+            new, stats = play_round(policy, env, recipe, seed, r, progress=bar)
+            data = new if data is None else {k: np.concatenate([data[k], new[k]]) for k in data}
+            torch.manual_seed(seed * 1000 + r)
+            losses = fit(net, optimiser, data, recipe, np.random.default_rng([seed, 11, r]), disc)
+            wall_s += time.perf_counter() - started
+            summary = {"round": r + 1, "dataset": len(data["goal"]), **stats, **losses,
+                       "wall_s": round(wall_s, 1)}  # fmt: skip
+            for key, value in summary.items():
+                writer.add_scalar(f"search/{key}", value, r + 1)
+            bar.set_postfix(success=f"{stats['behaviour_success']:.2f}",
+                            acc=f"{losses['goal_accuracy']:.2f}")  # fmt: skip
+            np.savez(out / (DATASET + ".tmp.npz"), **data)
+            os.replace(out / (DATASET + ".tmp.npz"), out / DATASET)
+            _save(out, CHECKPOINT, {"format": SEARCH_CHECKPOINT_FORMAT, "recipe": recipe.to_dict(),
+                                    "net": net.state_dict(), "optimiser": optimiser.state_dict(),
+                                    "round": r + 1, "wall_s": wall_s, "seed": seed})  # fmt: skip
+            _save(out, POLICY, policy_payload(net, recipe, rounds=r + 1, seed=seed, wall_s=wall_s))
+            with open(out / "metrics.jsonl", "a") as f:
+                import json
+
+                f.write(json.dumps(summary) + "\n")
+    finally:
+        bar.close()
+        writer.close()
+        env.close()
+    return summary

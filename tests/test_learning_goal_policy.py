@@ -1,0 +1,151 @@
+"""The learned searcher (learning/goal_policy.py, goal_train.py): what it sees, its labels, its
+recipe end to end (train, resume, load, evaluate) and its bad-input errors."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from egoseek.learning.ablation import zero_inputs
+from egoseek.learning.evaluate import evaluate
+from egoseek.learning.goal_policy import (
+    INPUTS,
+    GoalMapPolicy,
+    GoalNetConfig,
+    build_net,
+    cell_centres,
+    cell_point,
+)
+from egoseek.learning.goal_train import (
+    SMOKE,
+    SearchRecipe,
+    policy_payload,
+    teacher_cells,
+    train_search,
+)
+from egoseek.learning.policy import PolicyError, load_policy
+from egoseek.sim import SearchEnv
+from egoseek.sim.body_sense import BodySense
+
+
+def untrained(seed: int = 0) -> GoalMapPolicy:
+    torch.manual_seed(seed)
+    recipe = SearchRecipe()
+    return GoalMapPolicy(policy_payload(build_net(recipe.net), recipe, rounds=0, seed=seed,
+                                        wall_s=0.0))  # fmt: skip
+
+
+def test_teacher_labels_are_the_target_cell_in_the_body_frame():
+    policy = untrained()
+    cfg = policy.config
+    forward, left = (a.ravel() for a in cell_centres(cfg))
+    # body at the origin facing +y: a target 3 m ahead and 0.9 m to its right
+    goal, gaze = teacher_cells(policy, np.array([0.0, 0.0, math.pi / 2]), np.array([0.9, 3.0, 0.5]))
+    assert abs(forward[goal] - 3.0) <= cfg.out_cell / 2 and abs(left[goal] + 0.9) <= cfg.out_cell / 2
+    assert gaze == goal  # within the look radius: look at it
+    # 40 m behind: the window's back edge, straight behind; the look cell ~5 m towards it
+    goal, gaze = teacher_cells(policy, np.zeros(3), np.array([-40.0, 0.0, 0.5]))
+    assert forward[goal] == forward.min() and abs(left[goal]) <= cfg.out_cell / 2
+    assert -cfg.gaze_radius <= forward[gaze] <= -cfg.gaze_radius + 2 * cfg.out_cell
+    assert policy.disc[gaze] and not policy.disc[goal]
+    # the choice cells map back to where they are
+    state = np.array([1.0, 2.0, 0.3])
+    xy = cell_point(cfg, state, goal)
+    assert math.hypot(*(xy - state[:2])) == pytest.approx(math.hypot(forward[goal], left[goal]))
+
+
+def test_the_policy_acts_from_its_body_sense_alone():
+    policy = untrained()
+    env = SearchEnv(scene=[3], head_height=1.65, randomize_height=False, height_noise=0.0, seed=1,
+                    max_steps=8)  # fmt: skip
+    obs, info = env.reset(seed=4)
+    policy.reset(info)
+    with pytest.raises(PolicyError, match="odometry"):
+        policy.act(obs, info={})  # no BodySense: refused, naming what is missing
+    sensed = {"body": BodySense(odometry=info["body"].odometry, camera_height=1.65)}
+    action = policy.act(obs, info=sensed)  # nothing of the simulator's but what the body senses
+    assert action.shape == (5,) and np.all(np.abs(action) <= 1.0)
+    twin = policy.fork()
+    obs, *_ , info = env.step(action)
+    policy.act(obs, info=info)
+    assert twin.smap.last_state is not None and policy.smap.last_state is not twin.smap.last_state
+    assert set(policy.input_names) == set(INPUTS)
+
+
+def test_zeroing_an_input_changes_what_the_network_gets():
+    policy = untrained()
+    env = SearchEnv(scene=[3], head_height=1.65, randomize_height=False, height_noise=0.0, seed=1)
+    obs, info = env.reset(seed=4)
+    policy.reset(info)
+    _, inputs = policy.observe(obs, info)
+    zero_inputs(policy, ["depth", "map", "head"])
+    policy.reset(info)
+    _, zeroed = policy.observe(obs, info)
+    assert inputs["map"].any() and not zeroed["map"].any() and not zeroed["depth"].any()
+    assert inputs["depth"].any()
+    np.testing.assert_array_equal(zeroed["vector"][:29], inputs["vector"][:29])  # mask kept
+    with pytest.raises(ValueError, match="its inputs are depth, map"):
+        zero_inputs(policy, ["hint"])  # the old policy's path hint: this one has none
+
+
+def test_the_recipe_trains_resumes_to_the_same_weights_and_evaluates(tmp_path):
+    whole, split = tmp_path / "whole", tmp_path / "split"
+    summary = train_search(SMOKE, whole, seed=3, progress_bar=False)
+    assert summary["round"] == SMOKE.rounds and summary["dataset"] > 0
+    one = SearchRecipe.from_dict({**SMOKE.to_dict(), "rounds": 1})
+    train_search(one, split, seed=3, progress_bar=False)
+    with pytest.raises(PolicyError, match="another search recipe"):
+        train_search(SMOKE, split, seed=3, resume=True, progress_bar=False)
+    # the same recipe, resumed after its first round (as after a kill at a round's end)
+    state = torch.load(split / "checkpoint.pt", weights_only=True)
+    state["recipe"] = SMOKE.to_dict()
+    torch.save(state, split / "checkpoint.pt")
+    train_search(SMOKE, split, seed=3, resume=True, progress_bar=False)
+    a = torch.load(whole / "policy.pt", weights_only=True)["net"]
+    b = torch.load(split / "policy.pt", weights_only=True)["net"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    policy = load_policy(whole / "policy.pt")
+    assert isinstance(policy, GoalMapPolicy)
+    result = evaluate(policy, episodes=1, split="held-out", homes=1, progress=False,
+                      odometry_noise=(0.02, 0.02))  # fmt: skip
+    assert 0.0 <= result["success_rate"] <= 1.0 and result["mean_steps"] > 0
+
+
+def test_files_that_are_not_its_policy_fail_with_one_line(tmp_path):
+    (tmp_path / "weights.pt").write_bytes(b"not a torch file")
+    with pytest.raises(PolicyError, match="is not a torch file"):
+        load_policy(tmp_path / "weights.pt")
+    torch.save({"format": "egoseek-goal-policy/1", "config": GoalNetConfig().to_dict()},
+               tmp_path / "partial.pt")  # fmt: skip
+    with pytest.raises(PolicyError, match=r"needs \['net'\]"):
+        load_policy(tmp_path / "partial.pt")
+    small = GoalNetConfig(channels=(8, 16, 32))
+    net = build_net(small)
+    payload = {"format": "egoseek-goal-policy/1", "config": GoalNetConfig().to_dict(),
+               "net": net.state_dict()}  # fmt: skip
+    torch.save(payload, tmp_path / "other.pt")
+    with pytest.raises(PolicyError, match="do not fit this version's goal network"):
+        load_policy(tmp_path / "other.pt")
+    torch.save({"format": "something/else"}, tmp_path / "foreign.pt")
+    with pytest.raises(PolicyError, match="found 'something/else'"):
+        load_policy(tmp_path / "foreign.pt")
+    torch.save({"hello": 1}, tmp_path / "checkpoint.pt")
+    with pytest.raises(PolicyError, match="expected a 'egoseek-search-checkpoint/1'"):
+        train_search(SMOKE, tmp_path, resume=True, progress_bar=False)
+
+
+def test_egoseek_train_recipe_search_from_the_command_line(tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "egoseek", "train", "--recipe", "search", "--out", str(out),
+           "--rounds", "1", "--episodes-per-round", "1", "--updates-per-round", "2",
+           "--no-progress", "--threads", "1"]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    assert report["round"] == 1 and (out / "policy.pt").is_file() and (out / "tb").is_dir()
+    bad = subprocess.run(cmd[:-2] + ["--steps", "5"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--recipe search takes --rounds" in bad.stderr
