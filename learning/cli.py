@@ -12,6 +12,7 @@ TRAIN_EXAMPLES = """examples:
   egoseek train --recipe cpu --out runs/cpu --resume             # continue an interrupted run
   egoseek train --recipe paper --steps 750000 --out runs/paper --device cuda   # Table 2 exactly
   egoseek train --recipe cpu --no-head --out runs/cpu-nohead     # the head-locked ablation
+  egoseek train --recipe search --out runs/search                # the learned searcher: DAgger, then PPO
   tensorboard --logdir runs/                                     # the scalars
 
 Writes OUT/checkpoint.pt (resumable), OUT/policy.pt (the policy: pass it to --policy), OUT/tb/
@@ -92,6 +93,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     search.add_argument("--rounds", type=int, help="DAgger rounds (10)")
     search.add_argument("--episodes-per-round", type=int, help="episodes played per round (40)")
     search.add_argument("--updates-per-round", type=int, help="gradient steps per round (800)")
+    search.add_argument("--rl-iterations", type=int, help="PPO iterations after imitation (20; 0: none)")
+    search.add_argument("--rl-episodes", type=int, help="episodes per PPO iteration (16)")
+    search.add_argument("--homes", dest="train_homes", type=int, help="training homes 0..N-1 (50)")
     train.set_defaults(func=_guarded(cmd_train))
 
     ev = commands.add_parser("eval", help="evaluate a policy with the paper's protocol",
@@ -173,13 +177,16 @@ def _train_search(args: argparse.Namespace) -> int:
     from .goal_train import SearchRecipe, train_search
 
     if args.no_head or args.steps is not None or args.device != "cpu":
-        raise CliError("--recipe search takes --rounds, --episodes-per-round and "
-                       "--updates-per-round (not --steps, --no-head or --device)")  # fmt: skip
-    changes = {k: v for k in ("rounds", "episodes_per_round", "updates_per_round")
-               if (v := getattr(args, k)) is not None}  # fmt: skip
+        raise CliError("--recipe search takes --rounds, --episodes-per-round, --updates-per-round, "
+                       "--rl-iterations, --rl-episodes and --homes (not --steps, --no-head or "
+                       "--device)")  # fmt: skip
+    names = ("rounds", "episodes_per_round", "updates_per_round", "rl_iterations", "rl_episodes",
+             "train_homes")  # fmt: skip
+    changes = {k: v for k in names if (v := getattr(args, k)) is not None}
     for key, value in changes.items():
-        if value < 1:
-            raise CliError(f"--{key.replace('_', '-')} must be positive, got {value}")
+        if value < (0 if key == "rl_iterations" else 1):
+            flag = "--homes" if key == "train_homes" else f"--{key.replace('_', '-')}"
+            raise CliError(f"{flag} must be positive, got {value}")
     recipe = dataclasses.replace(SearchRecipe(), **changes)
     summary = train_search(recipe, args.out, seed=args.seed, resume=args.resume,
                            progress_bar=not args.no_progress)  # fmt: skip

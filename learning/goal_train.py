@@ -20,6 +20,7 @@ steps), ``out/policy.pt`` (the policy, ``goal_policy.py``) and ``out/tb/`` (Tens
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import time
@@ -38,6 +39,7 @@ from .goal_policy import (
 )
 
 CHECKPOINT, DATASET, POLICY = "checkpoint.pt", "dataset.npz", "policy.pt"
+IMITATION_POLICY = "policy-imitation.pt"  # the policy before RL: what RL added is measured on it
 SEARCH_CHECKPOINT_FORMAT = "egoseek-search-checkpoint/1"
 
 
@@ -73,6 +75,21 @@ class SearchRecipe:
     """Weight of the look head's cross-entropy against the go head's."""
     max_steps: int = 100
     """Episode length (T_max, as evaluation)."""
+    rl_iterations: int = 20
+    """PPO iterations after imitation (goal_rl.py; 0: imitation only)."""
+    rl_episodes: int = 16
+    """Episodes played per PPO iteration."""
+    rl_value_warmup: int = 2
+    """First iterations that train the value head alone."""
+    rl_lr: float = 1e-4
+    rl_epochs: int = 3
+    rl_minibatch: int = 64
+    rl_clip: float = 0.2
+    rl_gamma: float = 0.99
+    rl_lambda: float = 0.95
+    rl_value_coef: float = 0.5
+    rl_entropy: float = 0.001
+    """Entropy bonus of the go cell's softmax."""
 
     def to_dict(self) -> dict:
         out = asdict(self)
@@ -89,7 +106,8 @@ class SearchRecipe:
 
 
 SMOKE = SearchRecipe(rounds=2, episodes_per_round=2, updates_per_round=3, batch_size=4,
-                     train_homes=2, max_steps=12)  # fmt: skip
+                     train_homes=1, max_steps=8, rl_iterations=2, rl_episodes=2,
+                     rl_value_warmup=1, rl_minibatch=8)  # fmt: skip
 """A recipe small enough for the tests (seconds)."""
 
 
@@ -228,65 +246,141 @@ def _load_checkpoint(out: Path, recipe: SearchRecipe) -> dict:
     if found != SEARCH_CHECKPOINT_FORMAT:
         raise PolicyError(f"{path}: expected a {SEARCH_CHECKPOINT_FORMAT!r} checkpoint, found "
                           f"{found!r}; resume it with the recipe that wrote it, or start a new --out")  # fmt: skip
-    if state["recipe"] != recipe.to_dict():
+    def fixed(d: dict) -> dict:  # what must not change: a run may go on with more RL, and
+        rl_started = int(state.get("rl_iteration", 0)) > 0  # with other RL settings before it
+        return {k: v for k, v in d.items() if k != "rl_iterations" and (rl_started or not k.startswith("rl_"))}
+
+    if fixed(state["recipe"]) != fixed(recipe.to_dict()):
         raise PolicyError(f"{path} was written by another search recipe; start a new --out")
     return state
 
 
 def train_search(recipe: SearchRecipe, out: str | Path, *, seed: int = 0, resume: bool = False,
                  progress_bar: bool = True) -> dict:  # fmt: skip
-    """Run (or resume) the recipe into ``out``; the final round's summary."""
+    """Run (or resume) the recipe into ``out``: DAgger rounds, then PPO iterations; the last
+    round's or iteration's summary."""
     import torch
-    from torch.utils.tensorboard import SummaryWriter
-    from tqdm import tqdm
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(seed)
     net = build_net(recipe.net)
     optimiser = torch.optim.AdamW(net.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
-    start_round, wall_s, data, summary = 0, 0.0, None, {}
+    run = {"round": 0, "rl_iteration": 0, "wall_s": 0.0}
+    data = None
     if resume:
         state = _load_checkpoint(out, recipe)
         net.load_state_dict(state["net"])
         optimiser.load_state_dict(state["optimiser"])
-        start_round, wall_s = int(state["round"]), float(state["wall_s"])
-        with np.load(out / DATASET) as stored:
-            data = {k: stored[k] for k in stored.files}
-    policy = GoalMapPolicy(policy_payload(net, recipe, rounds=start_round, seed=seed, wall_s=0.0))
+        run = {k: state.get(k, 0) for k in run}
+        if run["round"] < recipe.rounds:
+            with np.load(out / DATASET) as stored:
+                data = {k: stored[k] for k in stored.files}
+    policy = GoalMapPolicy(policy_payload(net, recipe, rounds=run["round"], seed=seed, wall_s=0.0))
     policy.net = net.eval()  # the student plays with the weights being trained
     env = make_search_env(recipe, seed)
-    writer = SummaryWriter(str(out / "tb"))
-    disc = gaze_disc(recipe.net)
-    episodes = (recipe.rounds - start_round) * recipe.episodes_per_round
-    bar = tqdm(total=episodes, desc="search recipe (episodes)", disable=not progress_bar,
-               dynamic_ncols=True)  # fmt: skip
+    ctx = _RunContext(out, recipe, seed, net, optimiser, run, progress_bar)
     try:
-        for r in range(start_round, recipe.rounds):
-            started = time.perf_counter()
-            new, stats = play_round(policy, env, recipe, seed, r, progress=bar)
-            data = new if data is None else {k: np.concatenate([data[k], new[k]]) for k in data}
-            torch.manual_seed(seed * 1000 + r)
-            losses = fit(net, optimiser, data, recipe, np.random.default_rng([seed, 11, r]), disc)
-            wall_s += time.perf_counter() - started
-            summary = {"round": r + 1, "dataset": len(data["goal"]), **stats, **losses,
-                       "wall_s": round(wall_s, 1)}  # fmt: skip
-            for key, value in summary.items():
-                writer.add_scalar(f"search/{key}", value, r + 1)
-            bar.set_postfix(success=f"{stats['behaviour_success']:.2f}",
-                            acc=f"{losses['goal_accuracy']:.2f}")  # fmt: skip
-            np.savez(out / (DATASET + ".tmp.npz"), **data)
-            os.replace(out / (DATASET + ".tmp.npz"), out / DATASET)
-            _save(out, CHECKPOINT, {"format": SEARCH_CHECKPOINT_FORMAT, "recipe": recipe.to_dict(),
-                                    "net": net.state_dict(), "optimiser": optimiser.state_dict(),
-                                    "round": r + 1, "wall_s": wall_s, "seed": seed})  # fmt: skip
-            _save(out, POLICY, policy_payload(net, recipe, rounds=r + 1, seed=seed, wall_s=wall_s))
-            with open(out / "metrics.jsonl", "a") as f:
-                import json
-
-                f.write(json.dumps(summary) + "\n")
+        summary = {}
+        if run["round"] < recipe.rounds:
+            summary = _imitation(ctx, policy, env, data)
+            if recipe.rl_iterations > 0:
+                for group in optimiser.param_groups:
+                    group["lr"] = recipe.rl_lr
+        if run["rl_iteration"] < recipe.rl_iterations:
+            summary = _reinforcement(ctx, policy, env)
+        return summary
     finally:
-        bar.close()
-        writer.close()
+        ctx.close()
         env.close()
+
+
+class _RunContext:
+    """What both phases write to: the run folder, TensorBoard, the progress bar."""
+
+    def __init__(self, out, recipe, seed, net, optimiser, run, progress_bar):
+        from torch.utils.tensorboard import SummaryWriter
+        from tqdm import tqdm
+
+        self.out, self.recipe, self.seed, self.net, self.optimiser = out, recipe, seed, net, optimiser
+        self.run = run
+        self.writer = SummaryWriter(str(out / "tb"))
+        left = (max(recipe.rounds - run["round"], 0) * recipe.episodes_per_round
+                + max(recipe.rl_iterations - run["rl_iteration"], 0) * recipe.rl_episodes)  # fmt: skip
+        self.bar = tqdm(total=left, desc="search recipe (episodes)", disable=not progress_bar,
+                        dynamic_ncols=True)  # fmt: skip
+
+    def record(self, phase: str, step: int, summary: dict) -> None:
+        for key, value in summary.items():
+            self.writer.add_scalar(f"{phase}/{key}", value, step)
+        with open(self.out / "metrics.jsonl", "a") as f:
+            f.write(json.dumps({"phase": phase, **summary}) + "\n")
+
+    def save(self) -> None:
+        """The checkpoint and the policy, at a round's or an iteration's end."""
+        _save(self.out, CHECKPOINT, {"format": SEARCH_CHECKPOINT_FORMAT, "seed": self.seed,
+                                     "recipe": self.recipe.to_dict(), "net": self.net.state_dict(),
+                                     "optimiser": self.optimiser.state_dict(), **self.run})  # fmt: skip
+        _save(self.out, POLICY, self.payload())
+
+    def payload(self) -> dict:
+        payload = policy_payload(self.net, self.recipe, rounds=self.run["round"], seed=self.seed,
+                                 wall_s=self.run["wall_s"])  # fmt: skip
+        payload["rl_iterations"] = int(self.run["rl_iteration"])
+        return payload
+
+    def close(self) -> None:
+        self.bar.close()
+        self.writer.close()
+
+
+def _imitation(ctx: _RunContext, policy: GoalMapPolicy, env, data) -> dict:
+    import torch
+
+    recipe, run, summary = ctx.recipe, ctx.run, {}
+    disc = gaze_disc(recipe.net)
+    for r in range(run["round"], recipe.rounds):
+        started = time.perf_counter()
+        new, stats = play_round(policy, env, recipe, ctx.seed, r, progress=ctx.bar)
+        data = new if data is None else {k: np.concatenate([data[k], new[k]]) for k in data}
+        torch.manual_seed(ctx.seed * 1000 + r)
+        losses = fit(ctx.net, ctx.optimiser, data, recipe, np.random.default_rng([ctx.seed, 11, r]), disc)
+        run["wall_s"] += time.perf_counter() - started
+        run["round"] = r + 1
+        summary = {"round": r + 1, "dataset": len(data["goal"]), **stats, **losses,
+                   "wall_s": round(run["wall_s"], 1)}  # fmt: skip
+        ctx.record("imitation", r + 1, summary)
+        ctx.bar.set_postfix(success=f"{stats['behaviour_success']:.2f}",
+                            acc=f"{losses['goal_accuracy']:.2f}")  # fmt: skip
+        np.savez(ctx.out / (DATASET + ".tmp.npz"), **data)
+        os.replace(ctx.out / (DATASET + ".tmp.npz"), ctx.out / DATASET)
+        ctx.save()
+    _save(ctx.out, IMITATION_POLICY, ctx.payload())
+    return summary
+
+
+def _reinforcement(ctx: _RunContext, policy: GoalMapPolicy, env) -> dict:
+    import torch
+
+    from .goal_rl import play, update
+    from .train import episode_seed
+
+    recipe, run, summary = ctx.recipe, ctx.run, {}
+    disc = gaze_disc(recipe.net)
+    for i in range(run["rl_iteration"], recipe.rl_iterations):
+        started = time.perf_counter()
+        seeds = [episode_seed(ctx.seed, i * 1000 + e, stream=3) for e in range(recipe.rl_episodes)]
+        rollout = play(policy, env, seeds, np.random.default_rng([ctx.seed, 13, i]))
+        ctx.bar.update(recipe.rl_episodes)
+        torch.manual_seed(ctx.seed * 1000 + 500 + i)
+        losses = update(ctx.net, ctx.optimiser, rollout, recipe, np.random.default_rng([ctx.seed, 17, i]),
+                        disc, value_only=i < recipe.rl_value_warmup)  # fmt: skip
+        run["wall_s"] += time.perf_counter() - started
+        run["rl_iteration"] = i + 1
+        summary = {"iteration": i + 1, "success": rollout.successes / rollout.episodes,
+                   "return": float(rollout.reward.sum() / rollout.episodes),
+                   "steps": len(rollout.reward), **losses, "wall_s": round(run["wall_s"], 1)}  # fmt: skip
+        ctx.record("rl", i + 1, summary)
+        ctx.bar.set_postfix(success=f"{summary['success']:.2f}", ret=f"{summary['return']:.1f}")
+        ctx.save()
     return summary

@@ -95,19 +95,25 @@ def test_zeroing_an_input_changes_what_the_network_gets():
 def test_the_recipe_trains_resumes_to_the_same_weights_and_evaluates(tmp_path):
     whole, split = tmp_path / "whole", tmp_path / "split"
     summary = train_search(SMOKE, whole, seed=3, progress_bar=False)
-    assert summary["round"] == SMOKE.rounds and summary["dataset"] > 0
-    one = SearchRecipe.from_dict({**SMOKE.to_dict(), "rounds": 1})
+    assert summary["iteration"] == SMOKE.rl_iterations and 0 <= summary["success"] <= 1
+    assert (whole / "policy-imitation.pt").is_file()
+    one = SearchRecipe.from_dict({**SMOKE.to_dict(), "rounds": 1, "rl_iterations": 0})
     train_search(one, split, seed=3, progress_bar=False)
     with pytest.raises(PolicyError, match="another search recipe"):
         train_search(SMOKE, split, seed=3, resume=True, progress_bar=False)
-    # the same recipe, resumed after its first round (as after a kill at a round's end)
+    # the same recipe, resumed after its first round (as after a kill at a round's end) ...
     state = torch.load(split / "checkpoint.pt", weights_only=True)
-    state["recipe"] = SMOKE.to_dict()
+    state["recipe"] = {**SMOKE.to_dict(), "rl_iterations": 0}
     torch.save(state, split / "checkpoint.pt")
+    train_search(SearchRecipe.from_dict({**SMOKE.to_dict(), "rl_iterations": 1}), split, seed=3,
+                 resume=True, progress_bar=False)  # fmt: skip
+    # ... and given one more RL iteration: the weights of the uninterrupted run
     train_search(SMOKE, split, seed=3, resume=True, progress_bar=False)
     a = torch.load(whole / "policy.pt", weights_only=True)["net"]
     b = torch.load(split / "policy.pt", weights_only=True)["net"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+    imitation = torch.load(whole / "policy-imitation.pt", weights_only=True)["net"]
+    assert not all(torch.equal(a[k], imitation[k]) for k in a)  # RL changed the weights
     policy = load_policy(whole / "policy.pt")
     assert isinstance(policy, GoalMapPolicy)
     result = evaluate(policy, episodes=1, split="held-out", homes=1, progress=False,
@@ -142,10 +148,14 @@ def test_egoseek_train_recipe_search_from_the_command_line(tmp_path):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "egoseek", "train", "--recipe", "search", "--out", str(out),
            "--rounds", "1", "--episodes-per-round", "1", "--updates-per-round", "2",
-           "--no-progress", "--threads", "1"]  # fmt: skip
+           "--rl-iterations", "1", "--rl-episodes", "1", "--homes", "1", "--no-progress",
+           "--threads", "1"]  # fmt: skip
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout.strip().splitlines()[-1])
-    assert report["round"] == 1 and (out / "policy.pt").is_file() and (out / "tb").is_dir()
+    assert report["iteration"] == 1 and (out / "policy.pt").is_file() and (out / "tb").is_dir()
+    assert (out / "policy-imitation.pt").is_file()
     bad = subprocess.run(cmd[:-2] + ["--steps", "5"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--recipe search takes --rounds" in bad.stderr
+    bad = subprocess.run(cmd + ["--homes", "0"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--homes must be positive" in bad.stderr

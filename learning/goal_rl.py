@@ -1,0 +1,138 @@
+"""The search recipe's reinforcement-learning phase: PPO on the paper's reward (equation 2),
+starting from the imitation policy.
+
+The policy's action each step is a pair of choices, the go cell and the look cell, drawn from the
+network's two softmaxes (the executor turns them into the abstract action); its log-probability
+is the sum of the two. Each iteration plays ``rl_episodes`` episodes with the current weights in
+the training homes, computes generalised advantage estimates with the network's value head, and
+takes ``rl_epochs`` passes of clipped-surrogate updates (Schulman et al. 2017) over them. The
+value head was not trained by imitation, so the first ``rl_value_warmup`` iterations update it
+alone (the policy's advantages would otherwise be noise).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .goal_policy import GoalMapPolicy, to_tensors
+
+
+@dataclass
+class Rollout:
+    """One iteration's steps (a leading step axis on every array)."""
+
+    inputs: dict[str, np.ndarray]
+    goal: np.ndarray
+    gaze: np.ndarray
+    logp: np.ndarray
+    value: np.ndarray
+    reward: np.ndarray
+    done: np.ndarray  # the episode ended after this step (terminated or truncated)
+    terminal: np.ndarray  # ... by success: no value beyond it
+    successes: int = 0
+    episodes: int = 0
+
+
+def play(policy: GoalMapPolicy, env, seeds: list[int], rng: np.random.Generator) -> Rollout:
+    """Episodes at ``seeds`` with choices sampled from the policy's softmaxes."""
+    import torch
+
+    keys = ("map", "depth", "vector")
+    steps: dict[str, list] = {k: [] for k in (*keys, "goal", "gaze", "logp", "value", "reward",
+                                               "done", "terminal")}  # fmt: skip
+    successes = 0
+    for seed in seeds:
+        obs, info = env.reset(seed=int(seed))
+        policy.reset(info)
+        done = False
+        while not done:
+            state, inputs = policy.observe(obs, info)
+            with torch.no_grad():
+                goal_logits, gaze_logits, value = policy.net(*to_tensors({k: v[None] for k, v in inputs.items()}, "cpu"))
+            goal_p = torch.softmax(goal_logits[0].double(), 0).numpy()
+            gaze_l = gaze_logits[0].double().masked_fill(torch.as_tensor(~policy.disc), -np.inf)
+            gaze_p = torch.softmax(gaze_l, 0).numpy()
+            goal = int(rng.choice(goal_p.size, p=goal_p / goal_p.sum()))
+            gaze = int(rng.choice(gaze_p.size, p=gaze_p / gaze_p.sum()))
+            action = policy.execute(state, goal, gaze)
+            obs, reward, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+            for k in keys:
+                steps[k].append(inputs[k])
+            steps["goal"].append(goal)
+            steps["gaze"].append(gaze)
+            steps["logp"].append(np.log(goal_p[goal] + 1e-12) + np.log(gaze_p[gaze] + 1e-12))
+            steps["value"].append(float(value[0]))
+            steps["reward"].append(float(reward))
+            steps["done"].append(done)
+            steps["terminal"].append(bool(terminated))
+        successes += bool(info["success"])
+    arrays = {k: np.asarray(v) for k, v in steps.items()}
+    return Rollout(inputs={k: np.stack(steps[k]) for k in keys}, goal=arrays["goal"],
+                   gaze=arrays["gaze"], logp=arrays["logp"].astype(np.float32),
+                   value=arrays["value"].astype(np.float32), reward=arrays["reward"].astype(np.float32),
+                   done=arrays["done"], terminal=arrays["terminal"], successes=successes,
+                   episodes=len(seeds))  # fmt: skip
+
+
+def advantages(r: Rollout, gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
+    """GAE advantages and value targets. A truncated episode's last step bootstraps from its
+    own value (the next observation is not kept); a successful one from nothing."""
+    n = len(r.reward)
+    adv = np.zeros(n, np.float32)
+    running = 0.0
+    for t in reversed(range(n)):
+        if r.done[t]:
+            next_value = 0.0 if r.terminal[t] else float(r.value[t])
+            running = 0.0
+        else:
+            next_value = float(r.value[t + 1])
+        delta = r.reward[t] + gamma * next_value - r.value[t]
+        running = delta + gamma * lam * running
+        adv[t] = running
+    return adv, adv + r.value
+
+
+def update(net, optimiser, r: Rollout, recipe, rng: np.random.Generator, disc: np.ndarray,
+           value_only: bool) -> dict:  # fmt: skip
+    """``rl_epochs`` passes of PPO minibatches over the rollout; mean losses."""
+    import torch
+
+    adv, returns = advantages(r, recipe.rl_gamma, recipe.rl_lambda)
+    adv = (adv - adv.mean()) / (adv.std() + 1e-6)
+    mask = torch.as_tensor(~disc)
+    n = len(r.reward)
+    totals = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "clip_fraction": 0.0}
+    batches = 0
+    net.train()
+    for _ in range(recipe.rl_epochs):
+        order = rng.permutation(n)
+        for start in range(0, n, recipe.rl_minibatch):
+            idx = order[start : start + recipe.rl_minibatch]
+            goal_logits, gaze_logits, value = net(*to_tensors({k: v[idx] for k, v in r.inputs.items()}, "cpu"))
+            goal_logp = torch.log_softmax(goal_logits, 1)
+            gaze_logp = torch.log_softmax(gaze_logits.masked_fill(mask, -1e9), 1)
+            goal, gaze = torch.as_tensor(r.goal[idx]), torch.as_tensor(r.gaze[idx])
+            logp = goal_logp.gather(1, goal[:, None])[:, 0] + gaze_logp.gather(1, gaze[:, None])[:, 0]
+            ratio = torch.exp(logp - torch.as_tensor(r.logp[idx]))
+            a = torch.as_tensor(adv[idx])
+            clipped = torch.clamp(ratio, 1 - recipe.rl_clip, 1 + recipe.rl_clip)
+            policy_loss = -torch.min(ratio * a, clipped * a).mean()
+            value_loss = ((value - torch.as_tensor(returns[idx])) ** 2).mean()
+            entropy = -(goal_logp.exp() * goal_logp).sum(1).mean()
+            loss = recipe.rl_value_coef * value_loss
+            if not value_only:
+                loss = loss + policy_loss - recipe.rl_entropy * entropy
+            optimiser.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), 0.5)
+            optimiser.step()
+            totals["policy_loss"] += policy_loss.item()
+            totals["value_loss"] += value_loss.item()
+            totals["entropy"] += entropy.item()
+            totals["clip_fraction"] += float(((ratio - 1).abs() > recipe.rl_clip).float().mean())
+            batches += 1
+    net.eval()
+    return {k: v / max(batches, 1) for k, v in totals.items()}
