@@ -25,6 +25,8 @@ from .search_map import SearchMap
 
 WAY_MARGIN = 1.5
 """Metres of unknown space around the seen area (and the goal) a way may cross."""
+WAY_DETOUR = 4.0
+"""Metres a way may go beyond the box of the body and its goal (bounds the search's work)."""
 ESCAPE_RADIUS = 0.4
 """Within this of the body, cells too near mapped obstacles are passable (dearly)."""
 
@@ -64,10 +66,11 @@ def way_to(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray) -> tuple[flo
         return None
     here, goal = fine.cells(state[:2]), fine.cells(goal_xy)
     pad = int(round(WAY_MARGIN / PLAN_CELL))
-    r0 = max(0, min(rows.min(), here[0], goal[0]) - pad)
-    c0 = max(0, min(cols.min(), here[1], goal[1]) - pad)
-    r1 = max(rows.max(), here[0], goal[0]) + pad + 1
-    c1 = max(cols.max(), here[1], goal[1]) + pad + 1
+    reach = int(round(WAY_DETOUR / PLAN_CELL))  # a way strays at most this far beyond the two
+    r0 = max(0, min(rows.min(), here[0], goal[0]) - pad, min(here[0], goal[0]) - reach)
+    c0 = max(0, min(cols.min(), here[1], goal[1]) - pad, min(here[1], goal[1]) - reach)
+    r1 = min(max(rows.max(), here[0], goal[0]) + pad, max(here[0], goal[0]) + reach) + 1
+    c1 = min(max(cols.max(), here[1], goal[1]) + pad, max(here[1], goal[1]) + reach) + 1
     crop = grid[r0:r1, c0:c1]
     clearance = ndimage.distance_transform_edt(crop != OccupancyMap.OBSTACLE) * PLAN_CELL
     cost = np.where(clearance > 0.8 * smap.body_radius, 1.0, np.inf)

@@ -53,21 +53,21 @@ def likelihood_field(obstacle: np.ndarray, cell: float, sigma: float) -> np.ndar
     return np.exp(-0.5 * (distance / sigma) ** 2).astype(np.float32)
 
 
-def candidates(config: MatchConfig) -> np.ndarray:
-    """``[K, 3]`` corrections ``(dx, dy, dyaw)`` in the window, the zero correction first."""
-    yaw = np.arange(-config.yaw_window, config.yaw_window + 1e-9, config.yaw_step)
-    xy = np.arange(-config.xy_window, config.xy_window + 1e-9, config.xy_step)
+def candidates(config: MatchConfig, scale: int = 1) -> np.ndarray:
+    """``[K, 3]`` corrections ``(dx, dy, dyaw)`` in the window at ``scale`` times the steps,
+    the zero correction first."""
+    yaw_step, xy_step = config.yaw_step * scale, config.xy_step * scale
+    yaw = np.arange(-config.yaw_window, config.yaw_window + 1e-9, yaw_step)
+    xy = np.arange(-config.xy_window, config.xy_window + 1e-9, xy_step)
     grid = np.stack(np.meshgrid(xy, xy, yaw, indexing="ij"), -1).reshape(-1, 3)
     order = np.argsort(np.abs(grid).sum(1), kind="stable")
     return grid[order]
 
 
-def match(field: np.ndarray, origin: np.ndarray, cell: float, points: np.ndarray,
-          pose: np.ndarray, config: MatchConfig = MatchConfig()) -> tuple[np.ndarray, float]:  # fmt: skip
-    """The pose ``[x, y, yaw]`` near ``pose`` at which body-frame ``points`` ``[N, 2]`` best fit
-    ``field`` (cells of ``cell`` metres, cell ``(0, 0)`` at world ``origin``; row = y, col =
-    x), and its score gain over ``pose``'s own."""
-    corrections = candidates(config)
+def score(field: np.ndarray, origin: np.ndarray, cell: float, points: np.ndarray,
+          pose: np.ndarray, corrections: np.ndarray, config: MatchConfig) -> np.ndarray:  # fmt: skip
+    """The score of each correction: the mean field value under the moved points, less the
+    prior's penalty."""
     yaw = pose[2] + corrections[:, 2]
     c, s = np.cos(yaw), np.sin(yaw)
     px, py = points[:, 0][None], points[:, 1][None]
@@ -80,8 +80,24 @@ def match(field: np.ndarray, origin: np.ndarray, cell: float, points: np.ndarray
                                     np.clip(cols, 0, field.shape[1] - 1)], 0.0)  # fmt: skip
     prior = (corrections[:, 0] ** 2 + corrections[:, 1] ** 2) / config.prior_xy**2
     prior += corrections[:, 2] ** 2 / config.prior_yaw**2
-    score = values.mean(1) - config.prior_weight * prior
-    best = int(np.argmax(score))
-    corrected = np.asarray(pose, np.float64) + corrections[best]
+    return values.mean(1) - config.prior_weight * prior
+
+
+def match(field: np.ndarray, origin: np.ndarray, cell: float, points: np.ndarray,
+          pose: np.ndarray, config: MatchConfig = MatchConfig()) -> tuple[np.ndarray, float]:  # fmt: skip
+    """The pose ``[x, y, yaw]`` near ``pose`` at which body-frame ``points`` ``[N, 2]`` best fit
+    ``field`` (cells of ``cell`` metres, cell ``(0, 0)`` at world ``origin``; row = y, col =
+    x), and its score gain over ``pose``'s own. Coarse to fine: the window at twice the steps,
+    then the steps around the best of those (a sixth of the full search's work)."""
+    coarse = candidates(config, scale=2)
+    scores = score(field, origin, cell, points, pose, coarse, config)
+    best = coarse[int(np.argmax(scores))]
+    around = np.stack(np.meshgrid(*[np.array([-1.0, 0.0, 1.0]) * step for step in
+                                    (config.xy_step, config.xy_step, config.yaw_step)],
+                                  indexing="ij"), -1).reshape(-1, 3)  # fmt: skip
+    fine = np.vstack([np.zeros((1, 3)), best + around])
+    fine_scores = score(field, origin, cell, points, pose, fine, config)
+    pick = int(np.argmax(fine_scores))
+    corrected = np.asarray(pose, np.float64) + fine[pick]
     corrected[2] = (corrected[2] + math.pi) % (2 * math.pi) - math.pi
-    return corrected, float(score[best] - score[0])
+    return corrected, float(fine_scores[pick] - fine_scores[0])
