@@ -16,6 +16,7 @@ from egoseek import __version__
 # module -> what it adds; each has register(commands, bench) -> None
 COMMAND_MODULES = (
     "egoseek.runtime.cli",  # topic, node, service, bench transport
+    "egoseek.runtime.keys_cli",  # keys
     "egoseek.launch.cli",  # launch
     "egoseek.logs.cli",  # record, play, log
     "egoseek.sim.scene_cli",  # scene show|export

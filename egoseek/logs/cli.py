@@ -9,6 +9,8 @@ import sys
 import textwrap
 from typing import Any
 
+from egoseek.runtime.cli import add_key_options, apply_key_options
+
 EXIT_ERROR = 2
 
 
@@ -68,11 +70,19 @@ def _add_record(commands: Any) -> None:
         metavar="S",
         help="close a chunk at least this often; bounds what a crash loses (default 0.5 s)",
     )
+    add_key_options(p)
     p.set_defaults(func=_record)
 
 
 def _record(args: argparse.Namespace) -> int:
-    from egoseek.runtime import Node
+    from egoseek.runtime import AddressError, Node
+    from egoseek.runtime.security import Transport
+
+    apply_key_options(args)
+    try:
+        Transport.from_environ()  # tcp without keys, bad keys, an unsafe folder: before the file
+    except AddressError as exc:
+        return _fail(str(exc))
 
     from .recorder import Recorder
     from .writer import LogWriteError, LogWriter
@@ -141,15 +151,18 @@ def _add_play(commands: Any) -> None:
     p.add_argument("--delay", type=_non_negative, default=1.0, metavar="S",
                    help="wait S s for subscribers to connect before the first message (default 1)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the playback stats as JSON")
+    add_key_options(p)
     p.set_defaults(func=_play)
 
 
 def _play(args: argparse.Namespace) -> int:
-    from egoseek.runtime import AddressError, Node, hub_ping, parse_hub_address
-    from egoseek.runtime.registry import no_hub_message
+    from egoseek.runtime import AddressError, HubUnavailable, Node, parse_hub_address
+    from egoseek.runtime.registry import require_hub
 
     from .player import PlayOptions, play
     from .reader import LogError, LogReader, truncation_warning
+
+    apply_key_options(args)
 
     try:
         reader = LogReader(args.file)
@@ -168,12 +181,10 @@ def _play(args: argparse.Namespace) -> int:
         clock=args.clock, clock_hz=args.clock_hz,
     )  # fmt: skip
     try:
-        address = parse_hub_address()
-    except AddressError as exc:
+        require_hub(parse_hub_address())  # says why: nothing there, or our keys refused
+        node = Node("player")
+    except (AddressError, HubUnavailable) as exc:  # also tcp without keys, an unsafe folder
         return _fail(str(exc))
-    if hub_ping(address) is None:
-        return _fail(no_hub_message(address))
-    node = Node("player")
     bar = _play_bar(info, args)
     try:
         stats = play(node, reader, options, args.delay, None if bar is None else bar.update_to)

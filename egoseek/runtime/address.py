@@ -3,8 +3,10 @@
 ``EGOSEEK_HUB`` names the hub:
 
 - a directory (``/tmp/egoseek-run``): every socket is an ipc:// file in it (one machine);
-- ``tcp://host:port``: the hub listens on ``port`` (registry), ``port+1`` (publishers connect)
-  and ``port+2`` (subscribers connect); nodes on other machines reach it over the network;
+- ``tcp://host:port``: the hub listens on ``host`` (that address only: ``0.0.0.0`` for every
+  interface) at ``port`` (registry), ``port+1`` (publishers connect) and ``port+2``
+  (subscribers connect); nodes on other machines reach it over the network (with CURVE keys:
+  egoseek/runtime/security.py);
 - unset: the per-user default directory ``/tmp/egoseek-$UID/default``.
 """
 
@@ -64,27 +66,6 @@ class HubAddress:
         """The hub's XPUB socket: subscribers connect here."""
         return self._endpoint("sub", 2)
 
-    def bind_endpoint(self, endpoint: str) -> str:
-        """What the hub binds for ``endpoint`` (tcp binds every interface)."""
-        if self.is_ipc:
-            return endpoint
-        return f"tcp://*:{endpoint.rsplit(':', 1)[1]}"
-
-    def private_bind(self, unique_name: str) -> str:
-        """Endpoint a node binds for its own socket (its topic PUB, a service's ROUTER): an ipc
-        file beside the hub's, or any free tcp port."""
-        if self.is_ipc:
-            self.directory.mkdir(parents=True, exist_ok=True, mode=0o700)  # a node may start first
-            return ipc_endpoint(self.directory / unique_name)
-        return "tcp://*:*"
-
-    def advertised(self, bound: str) -> str:
-        """The endpoint others should connect to, given what a server actually bound."""
-        if self.is_ipc:
-            return bound
-        port = bound.rsplit(":", 1)[1]
-        return f"tcp://{advertise_host(self.host)}:{port}"
-
 
 def ipc_endpoint(path: Path) -> str:
     text = str(path)
@@ -107,22 +88,29 @@ def parse_hub_address(value: str | os.PathLike | HubAddress | None = None) -> Hu
         host, sep, port = text[len("tcp://") :].rpartition(":")
         if not sep or not host or not port.isdigit():
             raise AddressError(f"bad hub address {text!r}: expected tcp://HOST:PORT")
+        if not 1 <= int(port) <= 65533:
+            raise AddressError(
+                f"bad hub address {text!r}: the hub uses PORT, PORT+1 and PORT+2, so PORT must "
+                "be 1-65533 (e.g. 7400)"
+            )
         return HubAddress(host=host, port=int(port))
     if "://" in text:
         raise AddressError(f"bad hub address {text!r}: use a directory (ipc) or tcp://HOST:PORT")
     return HubAddress(directory=Path(text).expanduser().absolute())
 
 
-def advertise_host(hub_host: str) -> str:
-    """This machine's address as seen from the hub's host (EGOSEEK_HOST overrides)."""
-    override = os.environ.get("EGOSEEK_HOST")
-    if override:
-        return override
+def route_host(hub_host: str) -> str:
+    """The address of this machine's interface that routes to ``hub_host``: where a node
+    binds its tcp sockets, and what it tells the hub (the loopback address for a local hub)."""
     if hub_host in ("localhost", "127.0.0.1", "::1", "*", "0.0.0.0"):
         return "127.0.0.1"
     try:  # the local interface that routes to the hub; UDP connect sends nothing
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
             probe.connect((hub_host, 9))
             return probe.getsockname()[0]
-    except OSError:
-        return socket.gethostname()
+    except OSError as exc:
+        raise AddressError(
+            f"no route from this machine to the hub's host {hub_host!r} ({exc}). Fix: check "
+            "the hub address and the network, or name the interface to bind with --bind "
+            "(EGOSEEK_BIND)"
+        ) from None

@@ -14,10 +14,12 @@ import os
 import sys
 import time
 from collections import deque
+from pathlib import Path
 from typing import Any
 
 from .address import AddressError, HubAddress, parse_hub_address
-from .registry import HubUnavailable, graph_info, hub_ping, no_hub_message
+from .registry import HubUnavailable, graph_info, require_hub
+from .security import BIND_ENV, HOST_ENV, INSECURE_ENV, KEYS_ENV
 
 
 class CliError(Exception):
@@ -35,7 +37,31 @@ def _add(commands, name: str, help_text: str, examples: str) -> argparse.Argumen
     parser.add_argument(
         "--hub", help="hub address (directory or tcp://HOST:PORT); default: $EGOSEEK_HUB"
     )
+    add_key_options(parser)
     return parser
+
+
+def add_key_options(parser: argparse.ArgumentParser) -> None:
+    """``--keys DIR`` and ``--insecure``, for every verb that joins a graph."""
+    parser.add_argument(
+        "--keys",
+        metavar="DIR",
+        help=f"CURVE key folder for a tcp graph (default: ${KEYS_ENV}; `egoseek keys generate`)",
+    )
+    parser.add_argument(
+        "--insecure",
+        action="store_true",
+        help="join a tcp graph without keys (so could anyone on the network; warns)",
+    )
+
+
+def apply_key_options(args: argparse.Namespace) -> None:
+    """Put ``--keys`` / ``--insecure`` in the environment, where every node (and every process
+    a launch starts) reads them."""
+    if getattr(args, "keys", None):
+        os.environ[KEYS_ENV] = str(Path(args.keys).expanduser().absolute())
+    if getattr(args, "insecure", False):
+        os.environ[INSECURE_ENV] = "1"
 
 
 def register(commands, bench) -> None:
@@ -154,6 +180,7 @@ def register(commands, bench) -> None:
 
 def _guard(handler):
     def run(args: argparse.Namespace) -> int:
+        apply_key_options(args)
         try:
             return handler(args)
         except (CliError, HubUnavailable, AddressError) as exc:
@@ -165,8 +192,7 @@ def _guard(handler):
 
 def _hub(args: argparse.Namespace) -> HubAddress:
     address = parse_hub_address(args.hub)
-    if hub_ping(address) is None:
-        raise CliError(no_hub_message(address))
+    require_hub(address)  # HubUnavailable says why: nothing there, or our keys refused
     return address
 
 
@@ -214,6 +240,9 @@ def _cli_node(address: HubAddress, verb: str):
     from .node import Node
 
     environ = {"EGOSEEK_HUB": str(address)}  # not the caller's EGOSEEK_NODE_NAME/PARAMS
+    for variable in (KEYS_ENV, INSECURE_ENV, BIND_ENV, HOST_ENV):
+        if variable in os.environ:
+            environ[variable] = os.environ[variable]
     return Node(f"_egoseek_{verb}_{os.getpid()}", environ=environ, handle_signals=False)
 
 

@@ -31,6 +31,13 @@ import zmq
 
 from .address import AddressError, HubAddress, parse_hub_address
 from .registry import hub_ping
+from .security import (
+    INSECURE_ENV,
+    KEYS_ENV,
+    Transport,
+    ensure_private_directory,
+    stop_gatekeeper,
+)
 
 log = logging.getLogger("egoseek.hub")
 PID_FILE = "hub.pid"
@@ -45,12 +52,18 @@ class NodeRecord:
 
 
 class Hub:
-    """Topic proxy plus registry, bound at ``address``; :meth:`run` serves until :meth:`stop`."""
+    """Topic proxy plus registry, bound at ``address``; :meth:`run` serves until :meth:`stop`.
+    ``transport`` (default: from the environment) makes its tcp sockets CURVE servers."""
 
     def __init__(
-        self, address: HubAddress, heartbeat_timeout: float = 3.0, hwm: int = 1000
+        self,
+        address: HubAddress,
+        heartbeat_timeout: float = 3.0,
+        hwm: int = 1000,
+        transport: Transport | None = None,
     ) -> None:
         self.address = address
+        self.transport = transport or Transport.from_environ(address, log=log)
         self.hwm = hwm
         self.heartbeat_timeout = heartbeat_timeout
         self.nodes: dict[str, NodeRecord] = {}
@@ -61,7 +74,7 @@ class Hub:
         self._stopping = threading.Event()
         self._context = zmq.Context()
         if address.is_ipc:
-            address.directory.mkdir(parents=True, exist_ok=True, mode=0o700)
+            ensure_private_directory(address.directory)
             remove_stale_sockets(address.directory)
         self._registry = self._bind(zmq.ROUTER, address.registry)
         self._xsub = self._bind(zmq.XSUB, address.publish)
@@ -75,7 +88,7 @@ class Hub:
         sock.linger = 0
         sock.sndhwm = sock.rcvhwm = self.hwm
         try:
-            sock.bind(self.address.bind_endpoint(endpoint))
+            self.transport.bind_hub(sock, endpoint)
         except zmq.ZMQError as exc:
             sock.close()
             raise AddressError(f"hub cannot bind {endpoint}: {exc}") from None
@@ -148,8 +161,9 @@ class Hub:
             return {"pid": os.getpid(), "address": str(self.address)}
         return {"error": f"unknown registry op {op!r}"}
 
-    def peers(self, info: dict[str, Any]) -> list[str]:
-        """Endpoints of the nodes that publish what ``info``'s node subscribes to."""
+    def peers(self, info: dict[str, Any]) -> list[list[str]]:
+        """``[endpoint, CURVE key]`` of the nodes that publish what ``info``'s node subscribes
+        to (the key is "" without CURVE)."""
         wanted = set(info.get("subscribes", {}))
         everything = bool(info.get("subscribes_all"))
         out = []
@@ -157,7 +171,7 @@ class Hub:
             publishes = record.info.get("publishes", {})
             endpoint = record.info.get("endpoint")
             if endpoint and publishes and (everything or wanted.intersection(publishes)):
-                out.append(endpoint)
+                out.append([endpoint, record.info.get("key", "")])
         return sorted(out)
 
     def services(self) -> dict[str, dict[str, Any]]:
@@ -231,7 +245,9 @@ class Hub:
         self._proxy.start()
         if self.address.is_ipc:
             (self.address.directory / PID_FILE).write_text(str(os.getpid()))
-        log.info("hub listening at %s (pid %d)", self.address, os.getpid())
+        log.info(
+            "hub listening at %s (pid %d): %s", self.address, os.getpid(), self.transport.describe()
+        )
         try:
             while not self._stopping.is_set():
                 if self._registry.poll(100, zmq.POLLIN):
@@ -275,6 +291,7 @@ class Hub:
         self._proxy.join(timeout=2.0)
         for sock in (self._registry, self._xsub, self._xpub, self._control):
             sock.close(linger=0)
+        stop_gatekeeper(self._context)
         self._context.term()
         if self.address.is_ipc:
             for name in ("registry", "pub", "sub", PID_FILE):
@@ -285,7 +302,7 @@ class Hub:
         log.info("hub at %s stopped", self.address)
 
 
-def running_hub_pid(address: HubAddress) -> int | None:
+def running_hub_pid(address: HubAddress, transport: Transport | None = None) -> int | None:
     """The pid of a live hub at ``address``. For ipc, the directory's hub.pid file says (a
     registry slow to answer on a loaded machine must not let a second hub take the address);
     for tcp, the registry must answer."""
@@ -298,7 +315,7 @@ def running_hub_pid(address: HubAddress) -> int | None:
             return pid
         if pid is not None:
             return None  # a stale file: that hub was killed
-    running = hub_ping(address, timeout=2.0)
+    running = hub_ping(address, timeout=2.0, transport=transport)
     return None if running is None else running.get("pid")
 
 
@@ -335,11 +352,21 @@ def main(argv: list[str] | None = None) -> int:
             "examples:\n"
             "  python -m egoseek.runtime.hub                        # EGOSEEK_HUB or the default\n"
             "  python -m egoseek.runtime.hub --address /tmp/eg-run  # ipc sockets in that dir\n"
-            "  python -m egoseek.runtime.hub --address tcp://0.0.0.0:7400\n"
+            "  python -m egoseek.runtime.hub --address tcp://10.0.0.2:7400 --keys ~/.egoseek/keys\n"
+            "\n"
+            "A tcp hub binds the address named (tcp://0.0.0.0:PORT for every interface) and\n"
+            "needs CURVE keys (--keys or EGOSEEK_KEYS; `egoseek keys generate DIR`), or\n"
+            "--insecure to run without them. See docs/security.md.\n"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--address", help="a directory (ipc) or tcp://HOST:PORT")
+    parser.add_argument(
+        "--keys", metavar="DIR", help=f"CURVE key folder for tcp (default: ${KEYS_ENV})"
+    )
+    parser.add_argument(
+        "--insecure", action="store_true", help="tcp without keys: anyone can join (warns)"
+    )
     parser.add_argument(
         "--heartbeat-timeout",
         type=float,
@@ -356,13 +383,18 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(
         level=logging.INFO, format="%(levelname)s %(message)s"
     )  # the launcher prefixes [hub]
+    if args.keys:
+        os.environ[KEYS_ENV] = args.keys
+    if args.insecure:
+        os.environ[INSECURE_ENV] = "1"
     try:
         address = parse_hub_address(args.address)
-        running = running_hub_pid(address)
+        transport = Transport.from_environ(address, log=log)
+        running = running_hub_pid(address, transport)
         if running is not None:
             print(f"error: a hub is already running at {address} (pid {running})", file=sys.stderr)
             return 2
-        hub = Hub(address, heartbeat_timeout=args.heartbeat_timeout, hwm=args.hwm)
+        hub = Hub(address, args.heartbeat_timeout, args.hwm, transport)
     except AddressError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

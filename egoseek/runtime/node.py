@@ -31,6 +31,7 @@ from egoseek.messages import Clock
 from .address import AddressError, parse_hub_address
 from .params import NodeConfig, ParamError, check_param
 from .registry import HubUnavailable, RegistryClient, graph_info
+from .security import SecurityError, Transport
 from .service import Client, ServiceServer
 from .topics import Dispatcher, Publisher, RawCallback, Subscription, recv_parts, send_parts
 
@@ -85,14 +86,18 @@ class Node:
         _configure_logging()
         self._hwm = config.hwm
         self._context = zmq.Context.instance()
-        self._registry = RegistryClient(self.address, self._context)
-        self._registry.on_push = lambda push: self._follow_peers(set(push.get("peers", ())))
+        self.transport = Transport.from_environ(self.address, environ, self.log)
+        self._registry = RegistryClient(self.address, self._context, self.transport)
+        self._registry.on_push = lambda push: self._follow_peers(_peer_keys(push))
         self._pub, self.endpoint = self._bound_publisher()
         self._pub_lock = threading.Lock()
         self._sub = self._socket(zmq.SUB)
-        self._sub.connect(self.address.subscribe)  # the hub's proxy: non-Node publishers
-        self._peers: set[str] = set()  # publishers' endpoints the SUB is connected to
-        self._wanted_peers: set[str] = set()  # what the hub last said (heartbeat thread)
+        # the hub's proxy: non-Node publishers
+        self.transport.connect_hub(self._sub, self.address.subscribe)
+        # publishers the SUB is connected to, endpoint -> CURVE key ("" without CURVE), and
+        # what the hub last said (heartbeat thread)
+        self._peers: dict[str, str] = {}
+        self._wanted_peers: dict[str, str] = {}
         self._peers_lock = threading.Lock()
         # The SUB socket is used by spin_once (which holds this lock throughout) and, when no
         # spin is under way, by the heartbeat thread to connect new publishers at once.
@@ -137,8 +142,7 @@ class Node:
         """This node's one PUB socket, bound at its own endpoint: subscribers connect to it
         directly (the hub tells them where), so messages make one hop, not two."""
         sock = self._socket(zmq.PUB)
-        sock.bind(self.address.private_bind(f"pub-{os.getpid()}-{id(self):x}"))
-        return sock, self.address.advertised(sock.getsockopt_string(zmq.LAST_ENDPOINT))
+        return sock, self.transport.bind(sock, f"pub-{os.getpid()}-{id(self):x}")
 
     # -- names, parameters, time ----------------------------------------------------------
 
@@ -225,7 +229,7 @@ class Node:
         name = self.resolve(name)
         unique = f"{os.getpid()}-{next(self._unique)}"
         server = ServiceServer(
-            self._context, self.address, name, unique, request_type, reply_type, handler,
+            self._context, self.transport, name, unique, request_type, reply_type, handler,
             self.name, self.log,
         )  # fmt: skip
         self._servers[server.socket] = server
@@ -303,13 +307,16 @@ class Node:
         """Follow the hub's list of publishers (caller holds ``_sub_lock``)."""
         with self._peers_lock:
             wanted = self._wanted_peers
-        for endpoint in wanted - self._peers:
-            self._sub.connect(endpoint)
-        for endpoint in self._peers - wanted:
+        for endpoint, _ in self._peers.items() - wanted.items():
             try:
                 self._sub.disconnect(endpoint)
             except zmq.ZMQError:
-                pass  # already gone
+                pass  # already gone, or never connected (its key was not authorized)
+        for endpoint, key in wanted.items() - self._peers.items():
+            try:
+                self.transport.connect(self._sub, endpoint, key)
+            except SecurityError as exc:
+                self._dispatcher.problems.warning(("peer", endpoint), str(exc))
         self._peers = wanted  # the same object: spin_once sees nothing new until the hub speaks
 
     def _drain_topics(self, batch: int = 100) -> None:
@@ -371,6 +378,7 @@ class Node:
                 "name": self.name,
                 "pid": os.getpid(),
                 "endpoint": self.endpoint,
+                "key": self.transport.public_key,
                 "host": socket.gethostname(),
                 "publishes": dict(self._publishes),
                 "subscribes": dict(self._subscribes),
@@ -394,7 +402,7 @@ class Node:
                     registered = reply["known"]
                     if not registered:
                         continue  # re-register right away
-                self._follow_peers(set(reply.get("peers", ())))
+                self._follow_peers(_peer_keys(reply))
                 if warned:
                     self.log.info("hub at %s is back", self.address)
                     warned = False
@@ -412,7 +420,7 @@ class Node:
                     break
                 self._registry.listen(min(remaining, 0.05))
 
-    def _follow_peers(self, peers: set[str]) -> None:
+    def _follow_peers(self, peers: dict[str, str]) -> None:
         """Connect to the hub's list of publishers: now, if no spin is under way, else at the
         start of the next spin_once (the SUB socket must not be used by two threads at once)."""
         with self._peers_lock:
@@ -431,6 +439,11 @@ class Node:
             os.write(self._wake_w, b"p")
         except (BlockingIOError, OSError):
             pass
+
+
+def _peer_keys(reply: dict) -> dict[str, str]:
+    """The hub's ``peers``, ``[[endpoint, key], ...]``, as ``{endpoint: key}``."""
+    return {str(endpoint): str(key) for endpoint, key in reply.get("peers", ())}
 
 
 def _drain_pipe(fd: int) -> None:

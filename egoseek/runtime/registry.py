@@ -12,7 +12,8 @@ timed-out request never confuses the next one). Operations:
 - ``graph``: the whole graph (see :func:`graph_info`);
 - ``ping``: ``{"pid", "address"}`` of the hub.
 
-The hub also pushes, unasked, ``{"op": "push", "peers": [...]}`` to a node whenever the set of
+The hub also pushes, unasked, ``{"op": "push", "peers": [[endpoint, key], ...]}`` (``key``: the
+publisher's CURVE public key, "" without CURVE) to a node whenever the set of
 publishers it should connect to changes (a publisher came or went), so a new publisher is
 found in milliseconds rather than at the next heartbeat. :meth:`RegistryClient.listen` and
 :meth:`RegistryClient.request` hand those to ``on_push``.
@@ -29,29 +30,51 @@ from typing import Any
 
 import msgpack
 import zmq
+from zmq.utils.monitor import recv_monitor_message
 
 from .address import HubAddress, parse_hub_address
+from .security import Transport
+
+# client-side handshake failures that say why a hub does not answer (wrong or missing keys)
+_REFUSALS = (
+    zmq.EVENT_HANDSHAKE_FAILED_AUTH
+    | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
+    | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
+)
 
 
 class HubUnavailable(RuntimeError):
     """No hub answered at the given address."""
 
 
-def no_hub_message(address: HubAddress) -> str:
-    return (
+def no_hub_message(address: HubAddress, why: str | None = None, keys: bool = True) -> str:
+    if why:
+        return f"no answer from the hub: {why}"
+    text = (
         f"no hub at {address}: start a graph with `egoseek launch FILE.yaml` (or set EGOSEEK_HUB)"
     )
+    if not keys:
+        text += "; if that hub uses CURVE keys, this process needs them too (--keys DIR)"
+    return text
 
 
 class RegistryClient:
-    """Thread-safe request/reply client of the hub's registry."""
+    """Thread-safe request/reply client of the hub's registry. ``transport`` says how to
+    connect (CURVE keys or not); by default it comes from the environment."""
 
-    def __init__(self, address: HubAddress, context: zmq.Context | None = None) -> None:
+    def __init__(
+        self,
+        address: HubAddress,
+        context: zmq.Context | None = None,
+        transport: Transport | None = None,
+    ) -> None:
         self.address = address
+        self.transport = transport or Transport.from_environ(address)
         self._context = context or zmq.Context.instance()
         self._lock = threading.Lock()
         self._ids = itertools.count(1)
         self._socket: zmq.Socket | None = None
+        self._monitor: zmq.Socket | None = None  # tcp: handshake failures, to say why
         self.on_push: Callable[[dict], None] | None = None
 
     def _connect(self) -> zmq.Socket:
@@ -59,15 +82,31 @@ class RegistryClient:
             sock = self._context.socket(zmq.DEALER)
             sock.linger = 0
             sock.sndhwm = 100
-            sock.connect(self.address.registry)
+            if not self.address.is_ipc:
+                self._monitor = sock.get_monitor_socket(_REFUSALS)
+            self.transport.connect_hub(sock, self.address.registry)
             self._socket = sock
         return self._socket
 
     def _reset(self) -> None:
         """Drop a socket whose requests went unanswered, so they are never delivered late."""
         if self._socket is not None:
+            if self._monitor is not None:
+                self._socket.disable_monitor()
+                self._monitor.close(linger=0)
+                self._monitor = None
             self._socket.close(linger=0)
             self._socket = None
+
+    def _unanswered(self) -> HubUnavailable:
+        """The error for a request without a reply, naming a refused handshake if there was one."""
+        events = set()
+        while self._monitor is not None and self._monitor.poll(0):
+            events.add(recv_monitor_message(self._monitor)["event"])
+        self._reset()
+        why = self.transport.explain_refusal(events)
+        keys = self.address.is_ipc or self.transport.curve
+        return HubUnavailable(no_hub_message(self.address, why, keys))
 
     def request(self, op: str, timeout: float = 1.0, **fields: Any) -> dict:
         """Send one request and wait up to ``timeout`` seconds for its reply."""
@@ -77,8 +116,7 @@ class RegistryClient:
             try:
                 sock.send(msgpack.packb({"op": op, "id": request_id, **fields}), zmq.NOBLOCK)
             except zmq.Again:
-                self._reset()
-                raise HubUnavailable(no_hub_message(self.address)) from None
+                raise self._unanswered() from None
             deadline_ms = int(timeout * 1000)
             while sock.poll(deadline_ms, zmq.POLLIN):
                 reply = msgpack.unpackb(sock.recv(), strict_map_key=False)
@@ -89,8 +127,7 @@ class RegistryClient:
                         raise RuntimeError(f"hub at {self.address}: {reply['error']}")
                     return reply
                 deadline_ms = 50  # a stale reply; the real one is usually right behind it
-            self._reset()
-            raise HubUnavailable(no_hub_message(self.address))
+            raise self._unanswered()
 
     def listen(self, timeout: float) -> None:
         """Wait up to ``timeout`` s for pushes from the hub (stale replies are dropped)."""
@@ -115,21 +152,40 @@ class RegistryClient:
             self._reset()
 
 
-def hub_ping(address: str | HubAddress | None = None, timeout: float = 0.5) -> dict | None:
+def hub_ping(
+    address: str | HubAddress | None = None,
+    timeout: float = 0.5,
+    transport: Transport | None = None,
+) -> dict | None:
     """The hub's ``{"pid", "address"}``, or ``None`` when none answers."""
-    hub = parse_hub_address(address)
-    if hub.is_ipc and not os.path.exists(hub.directory / "registry"):
-        return None  # no socket file: do not wait for a timeout
-    client = RegistryClient(hub)
     try:
-        return client.request("ping", timeout=timeout)
+        return require_hub(address, timeout, transport)
     except HubUnavailable:
         return None
+
+
+def require_hub(
+    address: str | HubAddress | None = None,
+    timeout: float = 0.5,
+    transport: Transport | None = None,
+) -> dict:
+    """The hub's ``{"pid", "address"}``; raises :class:`HubUnavailable` saying why there is
+    none (nothing listens, or it refused this machine's keys)."""
+    hub = parse_hub_address(address)
+    if hub.is_ipc and not os.path.exists(hub.directory / "registry"):
+        raise HubUnavailable(no_hub_message(hub))  # no socket file: do not wait for a timeout
+    client = RegistryClient(hub, transport=transport)
+    try:
+        return client.request("ping", timeout=timeout)
     finally:
         client.close()
 
 
-def graph_info(address: str | HubAddress | None = None, timeout: float = 1.0) -> dict:
+def graph_info(
+    address: str | HubAddress | None = None,
+    timeout: float = 1.0,
+    transport: Transport | None = None,
+) -> dict:
     """The live graph as the hub knows it; raises :class:`HubUnavailable` with a clear message.
 
     ``{"hub": {"address", "pid"}, "nodes": [{"name", "pid", "host", "publishes": {topic: type},
@@ -140,7 +196,7 @@ def graph_info(address: str | HubAddress | None = None, timeout: float = 1.0) ->
     hub = parse_hub_address(address)
     if hub.is_ipc and not os.path.exists(hub.directory / "registry"):
         raise HubUnavailable(no_hub_message(hub))
-    client = RegistryClient(hub)
+    client = RegistryClient(hub, transport=transport)
     try:
         reply = client.request("graph", timeout=timeout)
     finally:

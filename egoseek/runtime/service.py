@@ -24,8 +24,8 @@ import zmq
 
 from egoseek.messages import DecodeError, Message, from_frames, to_frames
 
-from .address import HubAddress
 from .registry import HubUnavailable, RegistryClient
+from .security import SecurityError, Transport
 
 OK, ERROR = b"ok", b"error"
 
@@ -45,7 +45,7 @@ class ServiceServer:
     def __init__(
         self,
         context: zmq.Context,
-        address: HubAddress,
+        transport: Transport,
         name: str,
         unique: str,
         request_type: type,
@@ -58,14 +58,15 @@ class ServiceServer:
         self.handler, self.sender, self.log = handler, sender, log
         self.socket = context.socket(zmq.ROUTER)
         self.socket.linger = 0
-        self.socket.bind(address.private_bind(f"srv-{unique}"))
-        self.endpoint = address.advertised(self.socket.getsockopt_string(zmq.LAST_ENDPOINT))
+        self.endpoint = transport.bind(self.socket, f"srv-{unique}")
+        self.key = transport.public_key
         self._seq = itertools.count()
 
     def spec(self) -> dict[str, str]:
         """What the hub records for this service."""
         return {
             "endpoint": self.endpoint,
+            "key": self.key,
             "request": self.request_type.TYPE,
             "reply": self.reply_type.TYPE,
             "request_hash": self.request_type.SCHEMA_HASH,
@@ -150,7 +151,7 @@ class Client:
         deadline = time.monotonic() + timeout
         with self._lock:
             server = self._resolve(deadline)
-            sock = self._connect(server["endpoint"])
+            sock = self._connect(server)
             request_id = next(self._ids).to_bytes(8, "little")
             sock.send_multipart([b"", request_id, *to_frames(request, 0, self._sender)], copy=False)
             while True:
@@ -218,11 +219,17 @@ class Client:
         self._server = server
         return server
 
-    def _connect(self, endpoint: str) -> zmq.Socket:
+    def _connect(self, server: dict[str, Any]) -> zmq.Socket:
         if self._socket is None:
-            self._socket = self._context.socket(zmq.DEALER)
-            self._socket.linger = 0
-            self._socket.connect(endpoint)
+            sock = self._context.socket(zmq.DEALER)
+            sock.linger = 0
+            try:
+                self._registry.transport.connect(sock, server["endpoint"], server.get("key", ""))
+            except SecurityError as exc:
+                sock.close(linger=0)
+                self._server = None
+                raise ServiceError(f"service {self.name!r}: {exc}", "no_server") from None
+            self._socket = sock
         return self._socket
 
     def _forget_server(self) -> None:

@@ -28,6 +28,7 @@ from typing import Any
 
 from .params import HUB_ENV, NAME_ENV, PARAMS_ENV, REMAP_ENV, SIM_TIME_ENV
 from .registry import HubUnavailable, graph_info, hub_ping
+from .security import INSECURE_ENV, KEYS_ENV, Transport
 
 _NODE_VARIABLES = (NAME_ENV, PARAMS_ENV, REMAP_ENV, SIM_TIME_ENV)
 
@@ -51,13 +52,16 @@ def _stop_process(proc: subprocess.Popen, sig: int, timeout: float) -> int:
 
 class HubProcess:
     """``python -m egoseek.runtime.hub`` at ``address``: a directory (a fresh short one by
-    default) or ``tcp://HOST:PORT``. ``env`` is os.environ with EGOSEEK_HUB set to it."""
+    default) or ``tcp://HOST:PORT``, with CURVE ``keys`` (a key folder) or ``insecure``. ``env``
+    is os.environ with EGOSEEK_HUB (and EGOSEEK_KEYS / EGOSEEK_INSECURE) set to match."""
 
     def __init__(
         self,
         address: str | os.PathLike | None = None,
         heartbeat_timeout: float = 3.0,
         hwm: int = 1000,
+        keys: str | os.PathLike | None = None,
+        insecure: bool = False,
     ) -> None:
         self._owns_dir = address is None
         is_tcp = str(address).startswith("tcp://")
@@ -69,6 +73,20 @@ class HubProcess:
         self.proc: subprocess.Popen | None = None
         self.env: dict[str, str] = {k: v for k, v in os.environ.items() if k not in _NODE_VARIABLES}
         self.env.update({HUB_ENV: self.address, "PYTHONUNBUFFERED": "1"})
+        self.env.pop(KEYS_ENV, None)
+        self.env.pop(INSECURE_ENV, None)
+        if keys is not None:
+            self.env[KEYS_ENV] = str(keys)
+        if insecure:
+            self.env[INSECURE_ENV] = "1"
+        self._transport: Transport | None = None
+
+    @property
+    def transport(self) -> Transport:
+        """How this process reaches the hub (the same keys as ``env``)."""
+        if self._transport is None:
+            self._transport = Transport.from_environ(self.address, self.env)
+        return self._transport
 
     def start(self, timeout: float = 15.0) -> HubProcess:
         """Start the hub and wait until its registry answers."""
@@ -79,7 +97,7 @@ class HubProcess:
                 env=self.env, stdout=log, stderr=subprocess.STDOUT,
             )  # fmt: skip
         deadline = time.monotonic() + timeout
-        while (hub_ping(self.address, timeout=0.2) or {}).get("pid") != self.proc.pid:
+        while (hub_ping(self.address, 0.2, self.transport) or {}).get("pid") != self.proc.pid:
             if self.proc.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(f"hub at {self.address} did not start:\n{self.output()}")
             time.sleep(0.05)
@@ -103,7 +121,7 @@ class HubProcess:
         return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
 
     def graph(self, timeout: float = 1.0) -> dict:
-        return graph_info(self.address, timeout)
+        return graph_info(self.address, timeout, self.transport)
 
     def wait_for(self, done: Callable[[dict], bool], timeout: float = 10.0) -> dict:
         """Poll the graph until ``done(graph)``; returns that graph or raises TimeoutError."""
