@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 import tempfile
+
+from egoseek.runtime.cli import add_key_options, apply_key_options
 
 EPILOG = """\
 examples:
@@ -16,6 +19,10 @@ examples:
   egoseek launch sim --show-args                # the arguments a file takes
   egoseek launch example --isolated             # a private hub directory for this run
   egoseek launch --list                         # the packaged launch files
+
+two machines (tcp needs CURVE keys: `egoseek keys --help`, docs/security.md):
+  robot$   egoseek launch rig-robot --hub tcp://10.0.0.2:7400 --keys ~/.egoseek/keys
+  station$ egoseek launch rig-station --hub tcp://10.0.0.2:7400 --keys ~/.egoseek/keys --no-hub
 
 a launch file:
   description: camera and listener
@@ -112,6 +119,13 @@ def register(commands, bench) -> None:
         action="store_true",
         help="join the hub already running at the address instead of starting one",
     )
+    add_key_options(parser)
+    parser.add_argument(
+        "--bind",
+        metavar="ADDRESS",
+        help="tcp: the interface the nodes listen on (default: the one that reaches the hub; "
+        "0.0.0.0 for every interface)",
+    )
     parser.add_argument(
         "--sigint-timeout",
         type=float,
@@ -171,6 +185,11 @@ def run(args: argparse.Namespace) -> int:
         return _fail("--duration must be >= 0 seconds")
     if args.no_hub and args.isolated:
         return _fail("--no-hub joins a running hub, --isolated starts a fresh one: pick one")
+    apply_key_options(args)
+    if args.bind:
+        from egoseek.runtime.security import BIND_ENV
+
+        os.environ[BIND_ENV] = args.bind
     try:
         if args.show_args:
             return _show_args(find_launch_file(args.target), args.json)
@@ -188,7 +207,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if not args.isolated:
         hub = _hub(args.hub)
-        return 2 if hub is None else _launch(graph, hub, args)
+        if hub is None or _check_transport(hub, start_hub=not args.no_hub) is None:
+            return 2
+        return _launch(graph, hub, args)
     directory = tempfile.mkdtemp(prefix="egoseek-run-", dir="/tmp")
     try:
         print(f"[launch] isolated hub: EGOSEEK_HUB={directory} egoseek topic list", file=sys.stderr)
@@ -210,6 +231,35 @@ def _hub(address: str | None) -> str | None:
     return str(parsed)
 
 
+def _check_transport(hub: str, start_hub: bool):
+    """The graph's transport, checked before anything starts (keys, a private ipc folder, a
+    hub address of this machine); None after printing the error."""
+    from egoseek.runtime import AddressError
+    from egoseek.runtime.security import Transport, check_local_address
+
+    try:
+        transport = Transport.from_environ(hub)
+        if start_hub and not transport.address.is_ipc:
+            check_local_address(transport.address)
+    except AddressError as exc:
+        _fail(str(exc))
+        return None
+    return transport
+
+
+def _refusal(hub: str) -> str | None:
+    """Why a hub that should be there did not answer, when its handshake said (keys)."""
+    from egoseek.runtime import HubUnavailable
+    from egoseek.runtime.registry import require_hub
+
+    try:
+        require_hub(hub, timeout=1.0)
+    except HubUnavailable as exc:
+        text = str(exc)
+        return text if text.startswith("no answer from the hub:") else None
+    return None
+
+
 def _launch(graph, hub: str, args: argparse.Namespace) -> int:
     from .runner import make_supervisor, running_hub
     from .supervisor import Timeouts
@@ -221,7 +271,9 @@ def _launch(graph, hub: str, args: argparse.Namespace) -> int:
             "Fix: stop it, run this one with --isolated or --hub DIR, or join it with --no-hub"
         )
     if args.no_hub and running is None:
-        return _fail(f"--no-hub: no hub answers at {hub}. Fix: start one, or drop --no-hub")
+        return _fail(
+            f"--no-hub: {_refusal(hub) or f'no hub answers at {hub}. Fix: start one, or drop --no-hub'}"
+        )
     timeouts = Timeouts(sigint=args.sigint_timeout, sigterm=args.sigterm_timeout)
     supervisor = make_supervisor(
         graph, hub, start_hub=not args.no_hub, duration=args.duration, timeouts=timeouts

@@ -101,12 +101,14 @@ def test_hub_addresses(monkeypatch, tmp_path):
 
 
 def test_tcp_graph(tmp_path):
-    """The same API over tcp (nodes on other machines): pub/sub and a service."""
+    """The same API over tcp (nodes on other machines): pub/sub and a service. Without keys
+    it needs --insecure (tests/test_security_curve.py has the keyed graph)."""
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]  # three ports from here; a clash just fails to start
-    with HubProcess(f"tcp://127.0.0.1:{port}") as hub:
-        env = {"EGOSEEK_HUB": hub.address}
+    with HubProcess(f"tcp://127.0.0.1:{port}", insecure=True) as hub:
+        assert "INSECURE" in hub.output()
+        env = {"EGOSEEK_HUB": hub.address, "EGOSEEK_INSECURE": "1"}
         with (
             Node("a", environ=env, handle_signals=False) as a,
             Node("b", environ=env, handle_signals=False) as b,

@@ -31,13 +31,8 @@ import zmq
 
 from .address import AddressError, HubAddress, parse_hub_address
 from .registry import hub_ping
-from .security import (
-    INSECURE_ENV,
-    KEYS_ENV,
-    Transport,
-    ensure_private_directory,
-    stop_gatekeeper,
-)
+from .security import INSECURE_ENV, KEYS_ENV, Transport, ensure_private_directory
+from .zap import stop_gatekeeper
 
 log = logging.getLogger("egoseek.hub")
 PID_FILE = "hub.pid"
@@ -198,6 +193,7 @@ class Hub:
             "pid": info.get("pid"),
             "host": info.get("host", ""),
             "endpoint": info.get("endpoint", ""),
+            "key": info.get("key", ""),
             "publishes": {t: v[0] for t, v in info.get("publishes", {}).items()},
             "subscribes": {t: v[0] for t, v in info.get("subscribes", {}).items()},
             "subscribes_all": bool(info.get("subscribes_all")),

@@ -30,7 +30,6 @@ from typing import Any
 
 import msgpack
 import zmq
-from zmq.utils.monitor import recv_monitor_message
 
 from .address import HubAddress, parse_hub_address
 from .security import Transport
@@ -100,6 +99,8 @@ class RegistryClient:
 
     def _unanswered(self) -> HubUnavailable:
         """The error for a request without a reply, naming a refused handshake if there was one."""
+        from zmq.utils.monitor import recv_monitor_message  # imports asyncio: only here
+
         events = set()
         while self._monitor is not None and self._monitor.poll(0):
             events.add(recv_monitor_message(self._monitor)["event"])
@@ -172,6 +173,7 @@ def require_hub(
     """The hub's ``{"pid", "address"}``; raises :class:`HubUnavailable` saying why there is
     none (nothing listens, or it refused this machine's keys)."""
     hub = parse_hub_address(address)
+    transport = transport or Transport.from_environ(hub)  # refuses a folder others could use
     if hub.is_ipc and not os.path.exists(hub.directory / "registry"):
         raise HubUnavailable(no_hub_message(hub))  # no socket file: do not wait for a timeout
     client = RegistryClient(hub, transport=transport)
@@ -194,6 +196,7 @@ def graph_info(
     "request", "reply", "request_hash", "reply_hash"}}}``
     """
     hub = parse_hub_address(address)
+    transport = transport or Transport.from_environ(hub)  # refuses a folder others could use
     if hub.is_ipc and not os.path.exists(hub.directory / "registry"):
         raise HubUnavailable(no_hub_message(hub))
     client = RegistryClient(hub, transport=transport)

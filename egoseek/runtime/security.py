@@ -21,16 +21,14 @@ Bound tcp sockets listen on the address that reaches the hub (``EGOSEEK_BIND``, 
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import os
+import socket
 import stat
-import threading
 from collections.abc import Mapping
 from pathlib import Path
 
 import zmq
-from zmq.auth.thread import ThreadAuthenticator
 
 from . import keys as keyfiles
 from .address import AddressError, HubAddress, parse_hub_address, route_host
@@ -140,7 +138,9 @@ class Transport:
         """Make ``sock`` a CURVE server admitting only authorized keys (no-op without CURVE)."""
         if self.keys is None:
             return
-        sock.zap_domain = _gatekeeper(sock.context).admit(self.keys, self.log).encode()
+        from .zap import gatekeeper  # pyzmq's auth thread (and asyncio): only for servers
+
+        sock.zap_domain = gatekeeper(sock.context).admit(self.keys, self.log).encode()
         sock.curve_server = True
         sock.curve_secretkey = self.keys.secret
         sock.curve_publickey = self.keys.public
@@ -234,89 +234,20 @@ class Transport:
         return None
 
 
-# -- the ZAP handler ------------------------------------------------------------------------
-
-
-class _Gatekeeper(ThreadAuthenticator):
-    """pyzmq's ZAP handler for one context. Each key folder is one ZAP domain, admitted by its
-    :class:`_Admission`; the peer's address is kept for the refusal's log line."""
-
-    def __init__(self, context: zmq.Context) -> None:
-        super().__init__(context, log=logging.getLogger("egoseek.zap"))  # its own lines: debug
-        self.peer = "?"
-        self.domains: dict[str, _Admission] = {}
-
-    def handle_zap_message(self, msg: list[bytes]):  # noqa: ANN201 -- pyzmq's (a coroutine)
-        self.peer = msg[3].decode(errors="replace") if len(msg) > 3 else "?"
-        return super().handle_zap_message(msg)
-
-    def admit(self, keys: keyfiles.Keys, node_log: logging.Logger) -> str:
-        """The ZAP domain that admits ``keys.authorized`` (configured once per folder)."""
-        domain = "egoseek-" + hashlib.sha256(str(keys.directory).encode()).hexdigest()[:16]
-        with _GATES_LOCK:
-            if domain not in self.domains:
-                self.domains[domain] = _Admission(self, keys, node_log)
-                self.configure_curve_callback(domain, self.domains[domain])
-        return domain
-
-
-class _Admission:
-    """pyzmq's credentials provider for one key folder: admits the keys in its authorized/
-    (read again when files are added or removed), logs every refusal (rate-limited)."""
-
-    def __init__(self, gate: _Gatekeeper, keys: keyfiles.Keys, node_log: logging.Logger) -> None:
-        from .topics import RateLimitedLog
-
-        self.gate, self.keys = gate, keys
-        self.refusals = RateLimitedLog(node_log)
-        self._seen = self._mtime()
-
-    def _mtime(self) -> int:
-        try:
-            return (self.keys.directory / keyfiles.AUTHORIZED).stat().st_mtime_ns
-        except OSError:
-            return 0
-
-    def callback(self, domain: str, client_key: bytes) -> bool:
-        if self._mtime() != self._seen:
-            self._seen = self._mtime()
-            try:
-                self.keys = self.keys.reload_authorized()
-            except keyfiles.KeysError as exc:
-                self.refusals.warning("reload", f"kept the authorized keys read before: {exc}")
-        if self.keys.is_authorized(client_key):
-            return True
-        folder = self.keys.directory / keyfiles.AUTHORIZED
-        self.refusals.warning(
-            ("refused", client_key, self.gate.peer),
-            f"refused a peer at {self.gate.peer} with CURVE key "
-            f"{keyfiles.fingerprint(client_key)}: not in {folder}; nothing it sends is accepted "
-            f"(if it belongs to the graph: `egoseek keys authorize {self.keys.directory} ITS.key`)",
-        )
-        return False
-
-
-_GATES: dict[int, _Gatekeeper] = {}
-_GATES_LOCK = threading.RLock()
-
-
-def _gatekeeper(context: zmq.Context) -> _Gatekeeper:
-    """The running ZAP handler of ``context`` (started before any CURVE server socket binds:
-    without one, libzmq would admit every key)."""
-    with _GATES_LOCK:
-        gate = _GATES.get(id(context))
-        if gate is None or gate.context is not context:
-            gate = _GATES[id(context)] = _Gatekeeper(context)
-            gate.start()
-        return gate
-
-
-def stop_gatekeeper(context: zmq.Context) -> None:
-    """Stop ``context``'s ZAP handler, before ``context.term()`` (the hub does at exit)."""
-    with _GATES_LOCK:
-        gate = _GATES.pop(id(context), None)
-    if gate is not None:
-        gate.stop()
+def check_local_address(address: HubAddress) -> None:
+    """Refuse to start a hub at a tcp address that is not this machine's (the hub runs on
+    another machine: join it instead)."""
+    if address.host in ANY_INTERFACE:
+        return
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+            probe.bind((address.host, 0))
+    except OSError as exc:
+        raise SecurityError(
+            f"cannot start a hub at {address}: {address.host} is not an address of this machine "
+            f"({exc.strerror}). Fix: to join the hub running there, add --no-hub; to run the "
+            "hub here, name an address of this machine"
+        ) from None
 
 
 # -- private ipc folders --------------------------------------------------------------------

@@ -155,6 +155,36 @@ class HubProcess:
         self.close()
 
 
+def key_folders(root: str | os.PathLike, *names: str, hub: str | None = None) -> dict[str, Path]:
+    """A CURVE key folder per name under ``root`` (``egoseek keys generate``), each authorizing
+    every other's public key; the machine ``hub`` (default: the first) runs the hub, so the
+    others get its key as ``hub.key``. Returns ``{name: folder}``."""
+    from . import keys
+
+    folders = {name: Path(root) / name for name in names}
+    for name, folder in folders.items():
+        keys.generate(folder, name)
+    hub = hub or names[0]
+    for name, folder in folders.items():
+        for other, other_folder in folders.items():
+            if other != name:
+                keys.authorize(folder, other_folder / f"{other}.key", hub=other == hub)
+    return folders
+
+
+def free_tcp_port(host: str = "127.0.0.1", span: int = 3) -> int:
+    """A port with ``span`` free ports from it (a hub takes PORT..PORT+2); a clash between
+    asking and binding just fails to start."""
+    import socket
+
+    while True:
+        with socket.socket() as probe:
+            probe.bind((host, 0))
+            port = probe.getsockname()[1]
+        if port + span <= 65535:
+            return port
+
+
 def node_environment(
     base: Mapping[str, str],
     name: str | None = None,
