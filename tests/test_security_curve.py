@@ -108,6 +108,7 @@ def test_a_keyed_graph_admits_its_machines_and_nobody_else(tmp_path, caplog):
         # the refusals are logged with the key's fingerprint and the peer's address
         refused = f"refused a peer at 127.0.0.1 with CURVE key {stranger.fingerprint}"
         assert refused in hub.output()
+        assert "refused a connection from 127.0.0.1:" in hub.output()  # the keyless one
         assert any(refused in r.getMessage() for r in caplog.records if r.name == "head")
         # and the stranger is told why, in one line
         cli = subprocess.run(

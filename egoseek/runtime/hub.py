@@ -32,7 +32,7 @@ import zmq
 from .address import AddressError, HubAddress, parse_hub_address
 from .registry import hub_ping
 from .security import INSECURE_ENV, KEYS_ENV, Transport, ensure_private_directory
-from .zap import stop_gatekeeper
+from .zap import HandshakeWatch, stop_gatekeeper
 
 log = logging.getLogger("egoseek.hub")
 PID_FILE = "hub.pid"
@@ -76,6 +76,11 @@ class Hub:
         self._xpub = self._bind(zmq.XPUB, address.subscribe)
         self._control = self._context.socket(zmq.PAIR)
         self._control.bind("inproc://hub-control")
+        self._watch = (  # peers refused before they could show a key
+            HandshakeWatch({"registry": self._registry, "pub": self._xsub, "sub": self._xpub}, log)
+            if self.transport.curve
+            else None
+        )
         self._proxy = threading.Thread(target=self._run_proxy, name="hub-proxy", daemon=True)
 
     def _bind(self, kind: int, endpoint: str) -> zmq.Socket:
@@ -285,6 +290,8 @@ class Hub:
     def _close(self) -> None:
         self._control.send(b"TERMINATE")
         self._proxy.join(timeout=2.0)
+        if self._watch is not None:
+            self._watch.close()
         for sock in (self._registry, self._xsub, self._xpub, self._control):
             sock.close(linger=0)
         stop_gatekeeper(self._context)

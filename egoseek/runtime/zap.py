@@ -96,3 +96,70 @@ def stop_gatekeeper(context: zmq.Context) -> None:
         gate = _GATES.pop(id(context), None)
     if gate is not None:
         gate.stop()
+
+
+class HandshakeWatch:
+    """Logs the connections a CURVE server refused before the ZAP handler saw a key: a peer
+    without keys, or one that took another server's key. libzmq does not say who it was; the
+    peer's address is read from the connection when its ACCEPTED event comes, which the OS
+    may already have closed (then: "address unknown"). One thread, for the hub's sockets."""
+
+    FAILED = zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
+    EVENTS = zmq.EVENT_ACCEPTED | zmq.EVENT_DISCONNECTED | FAILED
+
+    def __init__(self, sockets: dict[str, zmq.Socket], log: logging.Logger) -> None:
+        self._monitors = {
+            sock.get_monitor_socket(self.EVENTS): (name, sock) for name, sock in sockets.items()
+        }
+        self._refusals = RateLimitedLog(log)
+        self._stopping = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="hub-handshakes", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        from zmq.utils.monitor import recv_monitor_message
+
+        poller = zmq.Poller()
+        for monitor in self._monitors:
+            poller.register(monitor, zmq.POLLIN)
+        addresses: dict[int, str] = {}  # fd -> peer, while the connection lasts
+        failed: set[zmq.Socket] = set()  # monitors whose latest handshake failed
+        while not self._stopping.is_set():
+            for monitor, _ in poller.poll(200):
+                event = recv_monitor_message(monitor)
+                kind, fd = event["event"], int(event["value"])
+                if kind == zmq.EVENT_ACCEPTED:
+                    addresses[fd] = _peer_address(fd)
+                elif kind & self.FAILED:
+                    failed.add(monitor)
+                elif kind == zmq.EVENT_DISCONNECTED:
+                    peer = addresses.pop(fd, "address unknown")
+                    if monitor in failed:
+                        failed.discard(monitor)
+                        endpoint = event["endpoint"].decode(errors="replace")
+                        self._refusals.warning(
+                            ("keyless", peer.rsplit(":", 1)[0]),
+                            f"refused a connection from {peer} on {endpoint}: it did not "
+                            "complete the CURVE handshake (no keys, or not this hub's key: "
+                            "that process needs --keys with this hub's public key as hub.key)",
+                        )
+
+    def close(self) -> None:
+        """Stop watching (before the sockets close)."""
+        self._stopping.set()
+        self._thread.join(timeout=2.0)
+        for monitor, (_, sock) in self._monitors.items():
+            sock.disable_monitor()
+            monitor.close(linger=0)
+
+
+def _peer_address(fd: int) -> str:
+    import os
+    import socket
+
+    try:
+        with socket.socket(fileno=os.dup(fd)) as peer:
+            host, port = peer.getpeername()[:2]
+        return f"{host}:{port}"
+    except OSError:
+        return "address unknown"
