@@ -111,16 +111,25 @@ def test_a_keyed_graph_admits_its_machines_and_nobody_else(tmp_path, caplog):
         assert "refused a connection from 127.0.0.1:" in hub.output()  # the keyless one
         assert any(refused in r.getMessage() for r in caplog.records if r.name == "head")
         # and the stranger is told why, in one line
-        cli = subprocess.run(
-            [sys.executable, "-m", "egoseek", "topic", "list"],
-            env={**os.environ, **_env(address, stranger.directory)},
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        cli = _topic_list(address, stranger.directory)
         assert cli.returncode == 2
         assert f"refused this machine's key stranger ({stranger.fingerprint})" in cli.stderr
         assert len(cli.stderr.strip().splitlines()) == 1, cli.stderr
+        # authorizing a key admits it without a restart; deleting it refuses it again
+        admitted, _ = keys.authorize(folders["robot"], stranger.directory / "stranger.key")
+        assert _topic_list(address, stranger.directory).returncode == 0
+        admitted.unlink()
+        assert _topic_list(address, stranger.directory).returncode == 2
+
+
+def _topic_list(address: str, folder) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "egoseek", "topic", "list"],
+        env={**os.environ, **_env(address, folder)},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
 
 
 def test_tcp_without_keys_refuses_to_start_unless_insecure(tmp_path):

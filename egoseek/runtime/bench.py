@@ -12,6 +12,12 @@ what users run), three paths are measured:
 - ``hop``: bare pyzmq through the hub's proxy, no codec: splits the graph's cost into the hub's
   hop (hop - raw) and the Node API and codec (graph - hop).
 
+Each path runs over each transport asked for (``--transports``, default all three): ``ipc``;
+``tcp`` on 127.0.0.1 without keys (a hub started with --insecure); ``curve``, the same tcp with
+CURVE keys (every socket a CURVE server or client, a ZAP handler admitting the key). A result
+row per size and transport says which (``transport``, ``curve``); a curve row's
+``curve_ratio_p50`` is its graph p50 over the plain tcp row's, measured in the same rounds.
+
 Latency messages are paced (1 per ms; 1 per 5 ms from 256 KiB) so the numbers are latency, not
 queueing, and graph/raw/hop alternate in rounds so a burst of load from other programs hits all
 alike. Throughput: the publisher sends as fast as it can; the subscriber counts what arrives in
@@ -21,11 +27,15 @@ one second. Run ``python -m egoseek.runtime.bench pub|sub ...`` for one side by 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import logging
 import os
 import subprocess
 import sys
+import tempfile
 import time
+from collections.abc import Callable
 
 import numpy as np
 import zmq
@@ -33,6 +43,8 @@ import zmq
 from egoseek.messages import Message, NDArray, message, ndarray
 
 from .address import parse_hub_address
+from .keys import load as load_keys
+from .security import KEYS_ENV, Transport
 
 TOPIC = "bench/payload"
 DEFAULT_SIZES = (100, 84 * 84 * 4, 1 << 20)  # 100 B, one 84x84 float32 frame, 1 MiB
@@ -65,11 +77,21 @@ def payload(nbytes: int) -> np.ndarray:
 
 
 def _raw_socket(kind: int, mode: str, endpoint: str) -> zmq.Socket:
-    """raw: the publisher binds ``endpoint``; hop: both sides connect to the hub at ``endpoint``."""
+    """raw: the publisher binds ``endpoint``; hop: both sides connect to the hub at ``endpoint``.
+    On tcp with EGOSEEK_KEYS set, both are CURVE sockets (the publisher with its ZAP handler)."""
     sock = zmq.Context.instance().socket(kind)
     sock.sndhwm = sock.rcvhwm = HWM
     if mode == "raw":
-        (sock.bind if kind == zmq.PUB else sock.connect)(endpoint)
+        folder = os.environ.get(KEYS_ENV) if endpoint.startswith("tcp://") else None
+        keys = load_keys(folder) if folder else None
+        if kind == zmq.PUB:
+            if keys is not None:
+                Transport(parse_hub_address(endpoint), keys).serve(sock)
+            sock.bind(endpoint)
+        elif keys is not None:
+            Transport(parse_hub_address(endpoint), keys).connect(sock, endpoint, keys.public)
+        else:
+            sock.connect(endpoint)
     else:
         hub = parse_hub_address(endpoint)
         sock.connect(hub.publish if kind == zmq.PUB else hub.subscribe)
@@ -82,7 +104,9 @@ def publish(mode: str, endpoint: str, nbytes: int, interval: float) -> None:
     if mode == "graph":
         from .node import Node
 
-        node = Node("bench_pub", environ={"EGOSEEK_HUB": endpoint, "EGOSEEK_HWM": str(HWM)})
+        node = Node(
+            "bench_pub", environ={**os.environ, "EGOSEEK_HUB": endpoint, "EGOSEEK_HWM": str(HWM)}
+        )
         pub = node.publisher(TOPIC, BenchPayload)
         msg = BenchPayload(data=data)
 
@@ -118,7 +142,9 @@ def subscribe(mode: str, endpoint: str, count: int, window: float) -> dict:
     if mode == "graph":
         from .node import Node
 
-        node = Node("bench_sub", environ={"EGOSEEK_HUB": endpoint, "EGOSEEK_HWM": str(HWM)})
+        node = Node(
+            "bench_sub", environ={**os.environ, "EGOSEEK_HUB": endpoint, "EGOSEEK_HWM": str(HWM)}
+        )
         node.subscribe(TOPIC, BenchPayload, lambda m: record(m.stamp_ns) and node.shutdown())
         node.spin()
     else:
@@ -135,15 +161,20 @@ def subscribe(mode: str, endpoint: str, count: int, window: float) -> dict:
 # -- the orchestrator ----------------------------------------------------------------------
 
 
-def _measure(mode: str, endpoint: str, nbytes: int, count: int, timeout: float) -> dict:
+def _measure(
+    mode: str, endpoint: str, nbytes: int, count: int, timeout: float, env: dict[str, str]
+) -> dict:
     """One subscriber process and one publisher process; returns the subscriber's numbers."""
     common = [sys.executable, "-m", "egoseek.runtime.bench"]
     sub = subprocess.Popen(
-        [*common, "sub", mode, endpoint, "--count", str(count)], stdout=subprocess.PIPE, text=True
+        [*common, "sub", mode, endpoint, "--count", str(count)],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
     )
     interval = (0.001 if nbytes < 256 * 1024 else 0.005) if count else 0.0
     pub = subprocess.Popen(
-        [*common, "pub", mode, endpoint, str(nbytes), "--interval", str(interval)]
+        [*common, "pub", mode, endpoint, str(nbytes), "--interval", str(interval)], env=env
     )
     try:
         out, _ = sub.communicate(timeout=timeout)
@@ -213,63 +244,133 @@ def cpu_per_message(nbytes: int, n: int = 3000) -> dict[str, float]:
     return out
 
 
-def measure_size(
-    hub_address: str, raw_endpoint: str, nbytes: int, count: int, rounds: int = 5
-) -> dict:
-    """All three paths for one size; latency samples of all rounds are pooled."""
+@dataclasses.dataclass
+class Setup:
+    """One transport the paths run over: its hub, the environment its processes get (keys or
+    --insecure), a fresh endpoint for each bare pyzmq pair, and the paths measured."""
+
+    name: str  # ipc | tcp | curve
+    hub: str
+    env: dict[str, str]
+    raw_endpoint: Callable[[], str]
+    modes: tuple[str, ...]
+
+
+def measure_size(setups: list[Setup], nbytes: int, count: int, rounds: int = 5) -> list[dict]:
+    """Every setup's paths for one size, alternating in rounds; latency samples of all rounds
+    are pooled. One result row per setup."""
     timeout = 120.0
     per_round = max(count // rounds, 10)
-    endpoints = {"graph": hub_address, "raw": raw_endpoint, "hop": hub_address}
-    latency: dict[str, list[float]] = {mode: [] for mode in endpoints}
+    paths = [(setup, mode) for setup in setups for mode in setup.modes]
+    latency: dict[tuple[str, str], list[float]] = {(s.name, m): [] for s, m in paths}
+
+    def endpoint(setup: Setup, mode: str) -> str:
+        return setup.raw_endpoint() if mode == "raw" else setup.hub
+
     for _ in range(rounds):
-        for mode, endpoint in endpoints.items():
-            latency[mode] += _measure(mode, endpoint, nbytes, per_round, timeout)["latencies_us"]
-    rate = {m: _measure(m, e, nbytes, 0, timeout)["msgs_per_s"] for m, e in endpoints.items()}
-    p50 = {mode: float(np.percentile(samples, 50)) for mode, samples in latency.items()}
-    p99 = {mode: float(np.percentile(samples, 99)) for mode, samples in latency.items()}
-    return {
-        "bytes": nbytes,
-        "graph_p50_us": round(p50["graph"], 1),
-        "graph_p99_us": round(p99["graph"], 1),
-        "raw_p50_us": round(p50["raw"], 1),
-        "raw_p99_us": round(p99["raw"], 1),
-        "ratio_p50": round(p50["graph"] / p50["raw"], 2),
-        "hop_p50_us": round(p50["hop"], 1),
-        "graph_msgs_per_s": round(rate["graph"]),
-        "raw_msgs_per_s": round(rate["raw"]),
-        "graph_mb_per_s": round(rate["graph"] * nbytes / 1e6, 1),
-        "raw_mb_per_s": round(rate["raw"] * nbytes / 1e6, 1),
-        "samples": len(latency["graph"]),
-        **cpu_per_message(nbytes),
-        "load_1m": round(os.getloadavg()[0], 2),  # other programs' load while measuring
+        for setup, mode in paths:
+            latency[setup.name, mode] += _measure(
+                mode, endpoint(setup, mode), nbytes, per_round, timeout, setup.env
+            )["latencies_us"]
+    rate = {
+        (s.name, m): _measure(m, endpoint(s, m), nbytes, 0, timeout, s.env)["msgs_per_s"]
+        for s, m in paths
+        if m != "hop"
     }
+    p50 = {path: float(np.percentile(samples, 50)) for path, samples in latency.items()}
+    p99 = {path: float(np.percentile(samples, 99)) for path, samples in latency.items()}
+    cpu = cpu_per_message(nbytes)
+    rows = []
+    for setup in setups:
+        name = setup.name
+        row = {
+            "bytes": nbytes,
+            "transport": "ipc" if name == "ipc" else "tcp",
+            "curve": name == "curve",
+            "graph_p50_us": round(p50[name, "graph"], 1),
+            "graph_p99_us": round(p99[name, "graph"], 1),
+            "raw_p50_us": round(p50[name, "raw"], 1),
+            "raw_p99_us": round(p99[name, "raw"], 1),
+            "ratio_p50": round(p50[name, "graph"] / p50[name, "raw"], 2),
+            "hop_p50_us": round(p50[name, "hop"], 1) if (name, "hop") in p50 else None,
+            "graph_msgs_per_s": round(rate[name, "graph"]),
+            "raw_msgs_per_s": round(rate[name, "raw"]),
+            "graph_mb_per_s": round(rate[name, "graph"] * nbytes / 1e6, 1),
+            "raw_mb_per_s": round(rate[name, "raw"] * nbytes / 1e6, 1),
+            "samples": len(latency[name, "graph"]),
+            # the Python work per message (inproc): the same for every transport
+            **(cpu if name == "ipc" else dict.fromkeys(cpu)),
+            "load_1m": round(os.getloadavg()[0], 2),  # other programs' load while measuring
+        }
+        if name == "curve" and ("tcp", "graph") in p50:
+            row["curve_ratio_p50"] = round(p50["curve", "graph"] / p50["tcp", "graph"], 2)
+        rows.append(row)
+    return rows
+
+
+TRANSPORTS = ("ipc", "tcp", "curve")
 
 
 def run(args: argparse.Namespace) -> int:
-    """The ``egoseek bench transport`` verb: a private hub, then every size, graph and raw."""
+    """The ``egoseek bench transport`` verb: private hubs, then every size and transport."""
+    from contextlib import ExitStack
+
     from tqdm import tqdm
 
-    from .testing import HubProcess
+    from .testing import HubProcess, free_tcp_port, key_folders
 
     sizes = [int(s) for s in str(args.sizes).split(",") if s.strip()]
+    names = [t.strip() for t in str(args.transports).split(",") if t.strip()]
+    unknown = sorted(set(names) - set(TRANSPORTS))
+    if unknown or not names:
+        print(f"error: --transports takes {', '.join(TRANSPORTS)}; got {args.transports!r}",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    base = {k: v for k, v in os.environ.items() if not k.startswith("EGOSEEK_")}
+    base.update(EGOSEEK_HWM=str(HWM), EGOSEEK_LOG_LEVEL="ERROR")  # not the --insecure warnings
+    logging.getLogger("egoseek.security").setLevel(logging.ERROR)
     results = []
-    with HubProcess(hwm=HWM) as hub:
-        raw_endpoint = f"ipc://{hub.directory}/raw-bench"
+    with ExitStack() as stack:
+        scratch = stack.enter_context(tempfile.TemporaryDirectory(prefix="eg-bench-"))
+        folder = key_folders(scratch, "bench")["bench"]
+        setups = []
+        for name in names:
+            if name == "ipc":
+                hub = stack.enter_context(HubProcess(hwm=HWM))
+                raw = f"ipc://{hub.directory}/raw-bench"
+                setups.append(Setup(name, hub.address, base, lambda raw=raw: raw,
+                                    ("graph", "raw", "hop")))  # fmt: skip
+                continue
+            keyed = {KEYS_ENV: str(folder)} if name == "curve" else {"EGOSEEK_INSECURE": "1"}
+            address = f"tcp://127.0.0.1:{free_tcp_port()}"
+            hub = stack.enter_context(
+                HubProcess(address, hwm=HWM, keys=keyed.get(KEYS_ENV),
+                           insecure=name == "tcp")
+            )  # fmt: skip
+            setups.append(Setup(name, hub.address, {**base, **keyed},
+                                lambda: f"tcp://127.0.0.1:{free_tcp_port(span=1)}",
+                                ("graph", "raw")))  # fmt: skip
         for nbytes in tqdm(sizes, desc="bench transport", unit="size", file=sys.stderr):
-            results.append(measure_size(hub.address, raw_endpoint, nbytes, args.count, args.rounds))
+            results += measure_size(setups, nbytes, args.count, args.rounds)
     if args.json:
         print(json.dumps({"results": results}))
         return 0
     columns = {
-        "bytes": "bytes", "graph_p50_us": "graph p50 us", "graph_p99_us": "graph p99 us",
+        "bytes": "bytes", "transport": "transport", "curve": "curve",
+        "graph_p50_us": "graph p50 us", "graph_p99_us": "graph p99 us",
         "raw_p50_us": "raw p50 us", "ratio_p50": "ratio", "hop_p50_us": "hop p50 us",
-        "graph_msgs_per_s": "graph msg/s", "raw_msgs_per_s": "raw msg/s",
-        "graph_mb_per_s": "graph MB/s", "raw_mb_per_s": "raw MB/s", "load_1m": "load",
+        "curve_ratio_p50": "curve/tcp", "graph_msgs_per_s": "graph msg/s",
+        "raw_msgs_per_s": "raw msg/s", "graph_mb_per_s": "graph MB/s", "raw_mb_per_s": "raw MB/s",
+        "load_1m": "load",
     }  # fmt: skip
     print("  ".join(f"{title:>12}" for title in columns.values()))
     for r in results:
-        print("  ".join(f"{r[key]:>12}" for key in columns))
+        print("  ".join(f"{_cell(r.get(key)):>12}" for key in columns))
     return 0
+
+
+def _cell(value) -> str:
+    return "" if value is None else str(value)
 
 
 def main(argv: list[str] | None = None) -> int:

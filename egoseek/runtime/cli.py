@@ -163,7 +163,8 @@ def register(commands, bench) -> None:
         "transport",
         "pub->sub latency and throughput: graph vs bare pyzmq",
         "  egoseek bench transport\n  egoseek bench transport --json\n"
-        "  egoseek bench transport --sizes 100,28224 --count 500\n",
+        "  egoseek bench transport --sizes 100,28224 --count 500\n"
+        "  egoseek bench transport --sizes 28224 --transports tcp,curve --json\n",
     )
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument(
@@ -175,6 +176,11 @@ def register(commands, bench) -> None:
         "--count", type=int, default=1500, help="latency samples per size (default 1500)"
     )
     p.add_argument("--rounds", type=int, default=5, help="graph/raw/hop alternations (default 5)")
+    p.add_argument(
+        "--transports",
+        default="ipc,tcp,curve",
+        help="ipc, tcp (no keys), curve (tcp with CURVE keys); comma-separated (default all)",
+    )
     p.set_defaults(func=_guard(_bench_transport))
 
 

@@ -54,6 +54,7 @@ class Keys:
     secret: bytes  # z85
     authorized: dict[bytes, str]  # z85 public key -> the file it came from (in authorized/)
     hub: bytes  # z85 public key of the hub this folder joins
+    authorized_mtime: int = 0  # of authorized/ when it was read
 
     @property
     def fingerprint(self) -> str:
@@ -62,9 +63,15 @@ class Keys:
     def is_authorized(self, public: bytes) -> bool:
         return public in self.authorized
 
-    def reload_authorized(self) -> Keys:
-        """The same keys with ``authorized/`` read again (keys added or removed since)."""
-        return dataclasses.replace(self, authorized=_read_authorized(self.directory))
+    def refreshed(self) -> Keys:
+        """These keys, with ``authorized/`` read again if files were added or removed since
+        (a key authorized or revoked while the graph runs counts for new connections)."""
+        mtime = _mtime(self.directory / AUTHORIZED)
+        if mtime == self.authorized_mtime:
+            return self
+        return dataclasses.replace(
+            self, authorized=_read_authorized(self.directory), authorized_mtime=mtime
+        )
 
 
 def fingerprint(public: bytes | str) -> str:
@@ -200,7 +207,14 @@ def load(directory: str | os.PathLike) -> Keys:
                 f"{directory / HUB_KEY} names a key that is not in {AUTHORIZED}/. Fix: `egoseek "
                 f"keys authorize {directory} THE_HUB.key --hub`"
             )
-    return Keys(directory, name, public, secret, authorized, hub)
+    return Keys(directory, name, public, secret, authorized, hub, _mtime(directory / AUTHORIZED))
+
+
+def _mtime(folder: Path) -> int:
+    try:
+        return folder.stat().st_mtime_ns
+    except OSError:
+        return 0
 
 
 def _read_authorized(directory: Path) -> dict[bytes, str]:

@@ -164,7 +164,7 @@ def _authorize(args: argparse.Namespace) -> int:
     for target, print_ in added:
         role = " (the hub: DIR/hub.key)" if args.hub else ""
         print(f"authorized {target.name} ({print_}){role} in {keys.directory}/authorized")
-    print("restart the graph's processes on this machine for them to use the new keys")
+    print("new connections of the graph's processes here admit it at once (no restart)")
     return 0
 
 

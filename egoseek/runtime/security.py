@@ -189,6 +189,10 @@ class Transport:
             key = server_key.encode() if isinstance(server_key, str) else bytes(server_key)
             if not key:
                 raise SecurityError(f"{endpoint} has no CURVE key; this graph uses keys")
+            try:
+                self.keys = self.keys.refreshed()
+            except keyfiles.KeysError as exc:
+                self.log.warning("kept the authorized keys read before: %s", exc)
             if not self.keys.is_authorized(key):
                 raise SecurityError(
                     f"not connecting to {endpoint}: its key {keyfiles.fingerprint(key)} is not "

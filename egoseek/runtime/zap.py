@@ -48,21 +48,12 @@ class _Admission:
     def __init__(self, gate: _Gatekeeper, keys: keyfiles.Keys, node_log: logging.Logger) -> None:
         self.gate, self.keys = gate, keys
         self.refusals = RateLimitedLog(node_log)
-        self._seen = self._mtime()
-
-    def _mtime(self) -> int:
-        try:
-            return (self.keys.directory / keyfiles.AUTHORIZED).stat().st_mtime_ns
-        except OSError:
-            return 0
 
     def callback(self, domain: str, client_key: bytes) -> bool:
-        if self._mtime() != self._seen:
-            self._seen = self._mtime()
-            try:
-                self.keys = self.keys.reload_authorized()
-            except keyfiles.KeysError as exc:
-                self.refusals.warning("reload", f"kept the authorized keys read before: {exc}")
+        try:
+            self.keys = self.keys.refreshed()
+        except keyfiles.KeysError as exc:
+            self.refusals.warning("reload", f"kept the authorized keys read before: {exc}")
         if self.keys.is_authorized(client_key):
             return True
         folder = self.keys.directory / keyfiles.AUTHORIZED
