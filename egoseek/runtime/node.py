@@ -67,8 +67,9 @@ class Node:
 
     ``environ`` is where the launcher's variables are read (default ``os.environ``):
     EGOSEEK_HUB, EGOSEEK_NODE_NAME (overrides ``name``), EGOSEEK_PARAMS, EGOSEEK_REMAP,
-    EGOSEEK_USE_SIM_TIME. ``handle_signals`` makes SIGINT/SIGTERM shut the node down (only
-    possible in the main thread).
+    EGOSEEK_USE_SIM_TIME, and for tcp EGOSEEK_KEYS, EGOSEEK_INSECURE, EGOSEEK_BIND, EGOSEEK_HOST
+    (:mod:`egoseek.runtime.security`). ``handle_signals`` makes SIGINT/SIGTERM shut the node
+    down (only possible in the main thread).
     """
 
     def __init__(
