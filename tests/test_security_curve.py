@@ -108,7 +108,8 @@ def test_a_keyed_graph_admits_its_machines_and_nobody_else(tmp_path, caplog):
         # the refusals are logged with the key's fingerprint and the peer's address
         refused = f"refused a peer at 127.0.0.1 with CURVE key {stranger.fingerprint}"
         assert refused in hub.output()
-        assert "refused a connection from 127.0.0.1:" in hub.output()  # the keyless one
+        keyless = "refused a connection from 127.0.0.1:"
+        assert _knock_until_logged(hub, hub_address.registry, keyless), hub.output()
         assert any(refused in r.getMessage() for r in caplog.records if r.name == "head")
         # and the stranger is told why, in one line
         cli = _topic_list(address, stranger.directory)
@@ -120,6 +121,19 @@ def test_a_keyed_graph_admits_its_machines_and_nobody_else(tmp_path, caplog):
         assert _topic_list(address, stranger.directory).returncode == 0
         admitted.unlink()
         assert _topic_list(address, stranger.directory).returncode == 2
+
+
+def _knock_until_logged(hub: HubProcess, endpoint: str, expected: str, tries: int = 20) -> bool:
+    """Connect without keys until the hub's log says ``expected``. libzmq refuses a keyless
+    peer in well under a millisecond, so the hub may find the connection gone before it reads
+    the address (it logs "address unknown" then); each try is a new connection."""
+    for _ in range(tries):
+        if expected in hub.output():
+            return True
+        knock = _stranger(zmq.DEALER, endpoint, None)
+        time.sleep(0.2)
+        knock.close()
+    return expected in hub.output()
 
 
 def _topic_list(address: str, folder) -> subprocess.CompletedProcess:
@@ -159,3 +173,30 @@ def test_tcp_without_keys_refuses_to_start_unless_insecure(tmp_path):
         timeout=60,
     )
     assert run.returncode == 2 and "INSECURE" in run.stderr and "no hub at" in run.stderr
+
+
+def test_a_publisher_declined_for_its_key_is_heard_once_that_key_is_authorized(tmp_path, caplog):
+    """The hub's machine lists both, the listener's folder not the talker's: the listener does
+    not connect to the talker; authorizing the talker's key there lets its messages in, no restart."""
+    folders = key_folders(tmp_path, "robot", "listener", "talker")  # the robot runs the hub
+    (folders["listener"] / "authorized" / "talker.key").unlink()
+    address = f"tcp://127.0.0.1:{free_tcp_port()}"
+    with (
+        HubProcess(address, keys=folders["robot"]),
+        Node("listener", environ=_env(address, folders["listener"]), handle_signals=False) as ear,
+        Node("talker", environ=_env(address, folders["talker"]), handle_signals=False) as mouth,
+    ):
+        heard = []
+        ear.subscribe("chat", String, heard.append)
+        chat = mouth.publisher("chat", String)
+        # the hub has told the listener where the talker is, and the listener declined it
+        declined = f"not connecting to {mouth.endpoint}: its key"
+        assert ear.spin_until(lambda: declined in caplog.text, 10), caplog.text
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            chat.publish(String("before"))
+            ear.spin_once(0.02)
+        assert heard == [], "a publisher whose key is not authorized was heard"
+        keys.authorize(folders["listener"], folders["talker"] / "talker.key")
+        assert ear.spin_until(lambda: chat.publish(String("after")) or heard, 10)
+        assert {m.data for m in heard} == {"after"}

@@ -63,10 +63,15 @@ class Keys:
     def is_authorized(self, public: bytes) -> bool:
         return public in self.authorized
 
+    def authorized_version(self) -> int:
+        """A number that changes whenever files are added to or removed from ``authorized/``
+        (its modification time, read now)."""
+        return _mtime(self.directory / AUTHORIZED)
+
     def refreshed(self) -> Keys:
         """These keys, with ``authorized/`` read again if files were added or removed since
         (a key authorized or revoked while the graph runs counts for new connections)."""
-        mtime = _mtime(self.directory / AUTHORIZED)
+        mtime = self.authorized_version()
         if mtime == self.authorized_mtime:
             return self
         return dataclasses.replace(

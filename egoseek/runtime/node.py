@@ -99,6 +99,10 @@ class Node:
         # what the hub last said (heartbeat thread)
         self._peers: dict[str, str] = {}
         self._wanted_peers: dict[str, str] = {}
+        # publishers not connected because their key is not authorized here, and the
+        # authorized/ version then: tried again when keys are added or removed
+        self._declined: dict[str, str] = {}
+        self._declined_version = 0
         self._peers_lock = threading.Lock()
         # The SUB socket is used by spin_once (which holds this lock throughout) and, when no
         # spin is under way, by the heartbeat thread to connect new publishers at once.
@@ -308,16 +312,20 @@ class Node:
         """Follow the hub's list of publishers (caller holds ``_sub_lock``)."""
         with self._peers_lock:
             wanted = self._wanted_peers
-        for endpoint, _ in self._peers.items() - wanted.items():
+        connected = self._peers.items() - self._declined.items()
+        for endpoint, _ in connected - wanted.items():
             try:
                 self._sub.disconnect(endpoint)
             except zmq.ZMQError:
-                pass  # already gone, or never connected (its key was not authorized)
-        for endpoint, key in wanted.items() - self._peers.items():
+                pass  # already gone
+        declined, version = {}, self.transport.authorized_version()
+        for endpoint, key in wanted.items() - connected:
             try:
                 self.transport.connect(self._sub, endpoint, key)
             except SecurityError as exc:
+                declined[endpoint] = key
                 self._dispatcher.problems.warning(("peer", endpoint), str(exc))
+        self._declined, self._declined_version = declined, version
         self._peers = wanted  # the same object: spin_once sees nothing new until the hub speaks
 
     def _drain_topics(self, batch: int = 100) -> None:
@@ -425,8 +433,8 @@ class Node:
         """Connect to the hub's list of publishers: now, if no spin is under way, else at the
         start of the next spin_once (the SUB socket must not be used by two threads at once)."""
         with self._peers_lock:
-            if peers != self._wanted_peers:
-                self._wanted_peers = peers
+            if peers != self._wanted_peers or self._declined_may_pass():
+                self._wanted_peers = dict(peers)  # a new object: the SUB socket follows it
         if self._closed:
             return
         if self._sub_lock.acquire(blocking=False):
@@ -440,6 +448,13 @@ class Node:
             os.write(self._wake_w, b"p")
         except (BlockingIOError, OSError):
             pass
+
+    def _declined_may_pass(self) -> bool:
+        """Whether a publisher declined for its key should be tried again: keys were added to
+        or removed from authorized/ since."""
+        return bool(self._declined) and (
+            self.transport.authorized_version() != self._declined_version
+        )
 
 
 def _peer_keys(reply: dict) -> dict[str, str]:

@@ -121,6 +121,11 @@ class Transport:
         """This process's public key (z85 text) for the registry; "" without CURVE."""
         return self.keys.public.decode() if self.keys else ""
 
+    def authorized_version(self) -> int:
+        """Changes whenever keys are added to or removed from ``authorized/`` (0 without
+        CURVE): a node tries again the publishers it declined when it does."""
+        return self.keys.authorized_version() if self.keys else 0
+
     def describe(self) -> str:
         """One line: how this process joins the graph (for logs and --print)."""
         if self.address.is_ipc:
@@ -241,17 +246,37 @@ class Transport:
 def check_local_address(address: HubAddress) -> None:
     """Refuse to start a hub at a tcp address that is not this machine's (the hub runs on
     another machine: join it instead)."""
-    if address.host in ANY_INTERFACE:
-        return
-    try:
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-            probe.bind((address.host, 0))
-    except OSError as exc:
+    problem = _not_local(address.host)
+    if problem:
         raise SecurityError(
             f"cannot start a hub at {address}: {address.host} is not an address of this machine "
-            f"({exc.strerror}). Fix: to join the hub running there, add --no-hub; to run the "
+            f"({problem}). Fix: to join the hub running there, add --no-hub; to run the "
             "hub here, name an address of this machine"
-        ) from None
+        )
+
+
+def check_bind_host(host: str) -> None:
+    """Refuse a --bind (EGOSEEK_BIND) that is not an address of this machine, before any node
+    starts and fails on it."""
+    problem = _not_local(host)
+    if problem:
+        raise SecurityError(
+            f"cannot listen on {host} (--bind): it is not an address of this machine "
+            f"({problem}). Fix: --bind an address of this machine that the other machines "
+            "can reach (`ip -brief address` lists them), or leave --bind out"
+        )
+
+
+def _not_local(host: str) -> str | None:
+    """Why ``host`` cannot be bound here (a probe bind on a free port), or None."""
+    if host in ANY_INTERFACE:
+        return None
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+            probe.bind((host, 0))
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
 
 
 # -- private ipc folders --------------------------------------------------------------------
