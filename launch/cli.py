@@ -233,14 +233,16 @@ def _hub(address: str | None) -> str | None:
 
 def _check_transport(hub: str, start_hub: bool):
     """The graph's transport, checked before anything starts (keys, a private ipc folder, a
-    hub address of this machine); None after printing the error."""
+    hub address and a --bind of this machine); None after printing the error."""
     from egoseek.runtime import AddressError
-    from egoseek.runtime.security import Transport, check_local_address
+    from egoseek.runtime.security import Transport, check_bind_host, check_local_address
 
     try:
         transport = Transport.from_environ(hub)
         if start_hub and not transport.address.is_ipc:
             check_local_address(transport.address)
+        if transport.bind_host:
+            check_bind_host(transport.bind_host)
     except AddressError as exc:
         _fail(str(exc))
         return None

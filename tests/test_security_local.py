@@ -58,6 +58,23 @@ def test_tcp_binds_the_address_named_and_never_every_interface(tmp_path):
         assert _accepts("127.0.0.2", _port(anywhere.endpoint))
 
 
+def test_launch_refuses_addresses_of_another_machine_before_anything_starts(tmp_path):
+    """A hub address, or a --bind, that is not this machine's: one line, exit 2, nothing run.
+    192.0.2.1 is TEST-NET-1, never an address of a test machine."""
+    folders = key_folders(tmp_path, "robot")
+    launch = [sys.executable, "-m", "egoseek", "launch", "example", "--keys", str(folders["robot"])]
+    local = f"tcp://127.0.0.1:{free_tcp_port()}"
+    for extra, expected in (
+        (["--hub", "tcp://192.0.2.1:7400"], ("not an address of this machine", "add --no-hub")),
+        (["--hub", local, "--bind", "192.0.2.1"], ("cannot listen on 192.0.2.1 (--bind)",)),
+    ):
+        run = subprocess.run([*launch, *extra], capture_output=True, text=True, timeout=60)
+        assert run.returncode == 2, run
+        assert all(text in run.stderr for text in expected), run.stderr
+        assert len(run.stderr.strip().splitlines()) == 1, run.stderr
+        assert "started" not in run.stdout + run.stderr, run.stderr
+
+
 def test_an_ipc_hub_folder_must_be_private(tmp_path):
     base = Path(tempfile.mkdtemp(prefix="eg-", dir="/tmp"))  # short: unix socket paths
     try:

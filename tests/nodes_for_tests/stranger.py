@@ -5,7 +5,8 @@
 ``head/command`` (pan 1.5, tilt 0.5, stamp 4242.0) into the hub's proxy (the way in for
 publishers outside the Node API), subscribes to everything on the proxy and on every
 publisher, asks the registry to register the name ``camera`` and for the graph, and calls every
-service. Prints one JSON line: how many messages it read and how many answers it got.
+service, on new connections every half second. Prints one JSON line: how many messages it
+read and how many answers it got.
 """
 
 import json
@@ -33,31 +34,41 @@ def main() -> None:
         return s
 
     command = to_frames(HeadCommand(stamp=STAMP, pan=1.5, tilt=0.5), 0, "stranger")
-    writers = [sock(zmq.PUB, hub.publish)]
-    readers = [sock(zmq.SUB, e) for e in [hub.subscribe, *endpoints["publishers"]]]
-    for reader in readers:
-        reader.subscribe(b"")
-    askers = [sock(zmq.DEALER, hub.registry)] + [sock(zmq.DEALER, e) for e in endpoints["services"]]
     register = {"op": "register", "id": 1, "node": {"name": "camera", "pid": 1, "endpoint": ""}}
-    askers[0].send(msgpack.packb(register))
-    askers[0].send(msgpack.packb({"op": "graph", "id": 2}))
-    for asker in askers[1:]:
-        asker.send_multipart([b"", b"\x01" * 8, *command])
-    read = answers = 0
+    read = answers = attempts = 0
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
-        for writer in writers:
-            writer.send_multipart([b"head/command", *command])
-        time.sleep(0.02)
+        # libzmq gives up on a connection refused in the handshake, so knock again, on new
+        # connections, every half second
+        writer = sock(zmq.PUB, hub.publish)
+        readers = [sock(zmq.SUB, e) for e in [hub.subscribe, *endpoints["publishers"]]]
         for reader in readers:
-            while reader.poll(0):
-                reader.recv_multipart()
-                read += 1
-        for asker in askers:
-            while asker.poll(0):
-                asker.recv_multipart()
-                answers += 1
-    print(json.dumps({"read": read, "answers": answers, "sockets": len(readers) + len(askers)}))
+            reader.subscribe(b"")
+        registry = sock(zmq.DEALER, hub.registry)
+        callers = [sock(zmq.DEALER, e) for e in endpoints["services"]]
+        registry.send(msgpack.packb(register))
+        registry.send(msgpack.packb({"op": "graph", "id": 2}))
+        for caller in callers:
+            caller.send_multipart([b"", b"\x01" * 8, *command])
+        attempts += 1
+        round_end = min(deadline, time.monotonic() + 0.5)
+        while time.monotonic() < round_end:
+            writer.send_multipart([b"head/command", *command])
+            time.sleep(0.02)
+            read += sum(_drain(reader) for reader in readers)
+            answers += sum(_drain(asker) for asker in [registry, *callers])
+        for s in [writer, *readers, registry, *callers]:
+            s.close()
+    sockets = 1 + len(readers) + 1 + len(callers)
+    print(json.dumps({"read": read, "answers": answers, "sockets": sockets, "rounds": attempts}))
+
+
+def _drain(sock: zmq.Socket) -> int:
+    count = 0
+    while sock.poll(0):
+        sock.recv_multipart()
+        count += 1
+    return count
 
 
 if __name__ == "__main__":
