@@ -31,6 +31,7 @@ from egoseek.messages import Clock
 from .address import AddressError, parse_hub_address
 from .params import NodeConfig, ParamError, check_param
 from .registry import HubUnavailable, RegistryClient, graph_info
+from .security import SecurityError, Transport
 from .service import Client, ServiceServer
 from .topics import Dispatcher, Publisher, RawCallback, Subscription, recv_parts, send_parts
 
@@ -66,8 +67,9 @@ class Node:
 
     ``environ`` is where the launcher's variables are read (default ``os.environ``):
     EGOSEEK_HUB, EGOSEEK_NODE_NAME (overrides ``name``), EGOSEEK_PARAMS, EGOSEEK_REMAP,
-    EGOSEEK_USE_SIM_TIME. ``handle_signals`` makes SIGINT/SIGTERM shut the node down (only
-    possible in the main thread).
+    EGOSEEK_USE_SIM_TIME, and for tcp EGOSEEK_KEYS, EGOSEEK_INSECURE, EGOSEEK_BIND, EGOSEEK_HOST
+    (:mod:`egoseek.runtime.security`). ``handle_signals`` makes SIGINT/SIGTERM shut the node
+    down (only possible in the main thread).
     """
 
     def __init__(
@@ -85,14 +87,22 @@ class Node:
         _configure_logging()
         self._hwm = config.hwm
         self._context = zmq.Context.instance()
-        self._registry = RegistryClient(self.address, self._context)
-        self._registry.on_push = lambda push: self._follow_peers(set(push.get("peers", ())))
+        self.transport = Transport.from_environ(self.address, environ, self.log)
+        self._registry = RegistryClient(self.address, self._context, self.transport)
+        self._registry.on_push = lambda push: self._follow_peers(_peer_keys(push))
         self._pub, self.endpoint = self._bound_publisher()
         self._pub_lock = threading.Lock()
         self._sub = self._socket(zmq.SUB)
-        self._sub.connect(self.address.subscribe)  # the hub's proxy: non-Node publishers
-        self._peers: set[str] = set()  # publishers' endpoints the SUB is connected to
-        self._wanted_peers: set[str] = set()  # what the hub last said (heartbeat thread)
+        # the hub's proxy: non-Node publishers
+        self.transport.connect_hub(self._sub, self.address.subscribe)
+        # publishers the SUB is connected to, endpoint -> CURVE key ("" without CURVE), and
+        # what the hub last said (heartbeat thread)
+        self._peers: dict[str, str] = {}
+        self._wanted_peers: dict[str, str] = {}
+        # publishers not connected because their key is not authorized here, and the
+        # authorized/ version then: tried again when keys are added or removed
+        self._declined: dict[str, str] = {}
+        self._declined_version = 0
         self._peers_lock = threading.Lock()
         # The SUB socket is used by spin_once (which holds this lock throughout) and, when no
         # spin is under way, by the heartbeat thread to connect new publishers at once.
@@ -137,8 +147,7 @@ class Node:
         """This node's one PUB socket, bound at its own endpoint: subscribers connect to it
         directly (the hub tells them where), so messages make one hop, not two."""
         sock = self._socket(zmq.PUB)
-        sock.bind(self.address.private_bind(f"pub-{os.getpid()}-{id(self):x}"))
-        return sock, self.address.advertised(sock.getsockopt_string(zmq.LAST_ENDPOINT))
+        return sock, self.transport.bind(sock, f"pub-{os.getpid()}-{id(self):x}")
 
     # -- names, parameters, time ----------------------------------------------------------
 
@@ -225,7 +234,7 @@ class Node:
         name = self.resolve(name)
         unique = f"{os.getpid()}-{next(self._unique)}"
         server = ServiceServer(
-            self._context, self.address, name, unique, request_type, reply_type, handler,
+            self._context, self.transport, name, unique, request_type, reply_type, handler,
             self.name, self.log,
         )  # fmt: skip
         self._servers[server.socket] = server
@@ -303,13 +312,20 @@ class Node:
         """Follow the hub's list of publishers (caller holds ``_sub_lock``)."""
         with self._peers_lock:
             wanted = self._wanted_peers
-        for endpoint in wanted - self._peers:
-            self._sub.connect(endpoint)
-        for endpoint in self._peers - wanted:
+        connected = self._peers.items() - self._declined.items()
+        for endpoint, _ in connected - wanted.items():
             try:
                 self._sub.disconnect(endpoint)
             except zmq.ZMQError:
                 pass  # already gone
+        declined, version = {}, self.transport.authorized_version()
+        for endpoint, key in wanted.items() - connected:
+            try:
+                self.transport.connect(self._sub, endpoint, key)
+            except SecurityError as exc:
+                declined[endpoint] = key
+                self._dispatcher.problems.warning(("peer", endpoint), str(exc))
+        self._declined, self._declined_version = declined, version
         self._peers = wanted  # the same object: spin_once sees nothing new until the hub speaks
 
     def _drain_topics(self, batch: int = 100) -> None:
@@ -371,6 +387,7 @@ class Node:
                 "name": self.name,
                 "pid": os.getpid(),
                 "endpoint": self.endpoint,
+                "key": self.transport.public_key,
                 "host": socket.gethostname(),
                 "publishes": dict(self._publishes),
                 "subscribes": dict(self._subscribes),
@@ -394,7 +411,7 @@ class Node:
                     registered = reply["known"]
                     if not registered:
                         continue  # re-register right away
-                self._follow_peers(set(reply.get("peers", ())))
+                self._follow_peers(_peer_keys(reply))
                 if warned:
                     self.log.info("hub at %s is back", self.address)
                     warned = False
@@ -412,12 +429,12 @@ class Node:
                     break
                 self._registry.listen(min(remaining, 0.05))
 
-    def _follow_peers(self, peers: set[str]) -> None:
+    def _follow_peers(self, peers: dict[str, str]) -> None:
         """Connect to the hub's list of publishers: now, if no spin is under way, else at the
         start of the next spin_once (the SUB socket must not be used by two threads at once)."""
         with self._peers_lock:
-            if peers != self._wanted_peers:
-                self._wanted_peers = peers
+            if peers != self._wanted_peers or self._declined_may_pass():
+                self._wanted_peers = dict(peers)  # a new object: the SUB socket follows it
         if self._closed:
             return
         if self._sub_lock.acquire(blocking=False):
@@ -431,6 +448,18 @@ class Node:
             os.write(self._wake_w, b"p")
         except (BlockingIOError, OSError):
             pass
+
+    def _declined_may_pass(self) -> bool:
+        """Whether a publisher declined for its key should be tried again: keys were added to
+        or removed from authorized/ since."""
+        return bool(self._declined) and (
+            self.transport.authorized_version() != self._declined_version
+        )
+
+
+def _peer_keys(reply: dict) -> dict[str, str]:
+    """The hub's ``peers``, ``[[endpoint, key], ...]``, as ``{endpoint: key}``."""
+    return {str(endpoint): str(key) for endpoint, key in reply.get("peers", ())}
 
 
 def _drain_pipe(fd: int) -> None:
