@@ -3,6 +3,7 @@
 #   egoseek launch rig port:=/dev/ttyUSB0 baud:=1000000                 # the whole pipeline
 #   egoseek launch rig port:=/dev/pts/3      # no rig: the pty `egoseek servo-emulator` printed
 #   egoseek launch rig pipeline:=false port:=/dev/ttyUSB0               # only the head and the camera
+#   egoseek launch rig port:=/dev/ttyUSB0 foxglove:=true                # watch it in Foxglove
 # docs/hardware.md explains the rig, its calibration and the faults.
 description: >-
   the simulated pipeline with the Dynamixel head (head:=dynamixel, port:=, baud:=), so the camera
@@ -23,6 +24,9 @@ arguments:
   - {name: record, default: "", description: "record every topic to this MCAP file (empty: no recording)"}
   - {name: video, default: "", description: "write a video here (.mp4; empty: no viewer)"}
   - {name: camera_rate, default: 10.0, description: "camera frames per second (pipeline:=false only)"}
+  - {name: foxglove, default: false, description: "serve the run to Foxglove (docs/foxglove.md)"}
+  - {name: foxglove_port, default: 8765, description: "foxglove:=true: the WebSocket server's port"}
+  - {name: foxglove_host, default: 127.0.0.1, description: "foxglove:=true: the address to bind (0.0.0.0: every interface)"}
 include:
   - file: sim.yaml
     if: $(arg pipeline)
@@ -40,6 +44,9 @@ include:
       seed: $(arg seed)
       record: $(arg record)
       video: $(arg video)
+      foxglove: $(arg foxglove)
+      foxglove_port: $(arg foxglove_port)
+      foxglove_host: $(arg foxglove_host)
 nodes:
   - name: head
     node: head
@@ -56,3 +63,9 @@ nodes:
     unless: $(arg pipeline)
     respawn: true
     params: {scene_seed: $(arg scene_seed), rate: $(arg camera_rate)}
+  - name: foxglove
+    node: foxglove_bridge
+    if: $(arg foxglove)
+    unless: $(arg pipeline)
+    required: true
+    params: {port: $(arg foxglove_port), host: $(arg foxglove_host)}

@@ -1,7 +1,8 @@
 """From a resolved :class:`LaunchGraph` to running processes: the hub, then the nodes.
 
 Each node gets its configuration in the environment (docs/contracts.md): EGOSEEK_HUB,
-EGOSEEK_NODE_NAME, EGOSEEK_PARAMS and EGOSEEK_REMAP as JSON, EGOSEEK_USE_SIM_TIME.
+EGOSEEK_NODE_NAME, EGOSEEK_PARAMS and EGOSEEK_REMAP as JSON, EGOSEEK_USE_SIM_TIME, and
+EGOSEEK_ROSOUT=1 (their log records on `rosout`) unless the launcher's environment sets it.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ def base_environment(hub: str) -> dict[str, str]:
     """The launcher's environment without node-specific variables, pointed at ``hub``."""
     env = {k: v for k, v in os.environ.items() if k not in NODE_VARIABLES}
     env.update(EGOSEEK_HUB=hub, PYTHONUNBUFFERED="1")
+    env.setdefault("EGOSEEK_ROSOUT", "1")  # nodes publish their log records on `rosout`
     return env
 
 

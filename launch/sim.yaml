@@ -2,11 +2,13 @@
 #   egoseek launch sim record:=run.mcap episodes:=3
 #   egoseek launch sim character:=fetch policy:=random episodes:=1 video:=run.mp4
 #   egoseek launch sim head:=dynamixel port:=/dev/ttyUSB0      # hardware in the loop
+#   egoseek launch sim foxglove:=true                           # watch it in Foxglove: ws://localhost:8765
 # The launch ends (exit 0) when the replanner has run its episodes; any other core node that
 # exits ends it too (exit 1 if it failed).
 description: >-
   the simulated pipeline: camera, policy, replanner, motion and head (sim or dynamixel) as
-  processes, plus a recorder (record:=PATH) and an offscreen viewer (video:=PATH)
+  processes, plus a recorder (record:=PATH), an offscreen viewer (video:=PATH) and a Foxglove
+  server (foxglove:=true)
 arguments:
   - {name: character, default: biped, choices: [fetch, biped, pfnn], description: the motion generator}
   - {name: pfnn_weights, default: "", description: "folder of the PFNN weights (character:=pfnn)"}
@@ -36,6 +38,9 @@ arguments:
   - {name: video, default: "", description: "write a third-person + first-person video here (.mp4; empty: no viewer)"}
   - {name: summary, default: "", description: "the viewer's summary picture (.png; empty: beside the video)"}
   - {name: viewer_fps, default: 5.0, description: "frames per second the viewer renders (it drops frames, never queues them)"}
+  - {name: foxglove, default: false, description: "serve the run to Foxglove (docs/foxglove.md)"}
+  - {name: foxglove_port, default: 8765, description: "foxglove:=true: the WebSocket server's port"}
+  - {name: foxglove_host, default: 127.0.0.1, description: "foxglove:=true: the address to bind (0.0.0.0: every interface)"}
 nodes:
   # The recorder starts first, so that it subscribes before the first episode begins. It is
   # required: a log that cannot be written (the file exists, a bad folder) stops the launch at
@@ -45,6 +50,12 @@ nodes:
     if_set: $(arg record)
     required: true
     params: {path: $(arg record), overwrite: $(arg overwrite), flush_interval: 0.5}
+  # The Foxglove bridge: required, so that a port in use stops the launch at once.
+  - name: foxglove
+    node: foxglove_bridge
+    if: $(arg foxglove)
+    required: true
+    params: {port: $(arg foxglove_port), host: $(arg foxglove_host)}
   - name: viewer
     node: viewer
     params:

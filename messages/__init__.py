@@ -32,7 +32,7 @@ from .services import (
     RenderReply,
     RenderRequest,
 )
-from .std import Clock, Empty, Scalar, String, Trigger
+from .std import Clock, Empty, Log, Scalar, String, Trigger
 
 __all__ = [
     "ACTION_COLUMNS",
@@ -53,6 +53,7 @@ __all__ = [
     "Header",
     "HeadCommand",
     "HeadState",
+    "Log",
     "Message",
     "NDArray",
     "Plan",

@@ -111,7 +111,9 @@ class CharacterPose(Message):
 
 @message("egoseek/EpisodeStatus")
 class EpisodeStatus(Message):
-    """The camera node's episode book-keeping. ``state``: running, success, timeout, stopped."""
+    """The camera node's episode book-keeping. ``state``: running, success, timeout, stopped.
+    ``scene`` is the scene's name; ``scene_seed`` (a procedural home, -1 otherwise) or
+    ``scene_path`` (the mesh file, absolute) say how to build it again (the Foxglove export)."""
 
     stamp: float
     episode: int
@@ -125,3 +127,5 @@ class EpisodeStatus(Message):
     target: NDArray = ndarray("float64", (3,), default=[0, 0, 0])
     target_name: str = ""
     scene: str = ""
+    scene_seed: int = -1
+    scene_path: str = ""

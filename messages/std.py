@@ -37,3 +37,17 @@ class Trigger(Message):
 
     success: bool = True
     message: str = ""
+
+
+@message("egoseek/Log")
+class Log(Message):
+    """One log record of a node (``rosout``): ``level`` is Python's logging level (10 DEBUG,
+    20 INFO, 30 WARNING, 40 ERROR, 50 CRITICAL); ``name`` the logger, ``node`` the sender."""
+
+    stamp: float
+    level: int
+    message: str
+    name: str = ""
+    node: str = ""
+    file: str = ""
+    line: int = 0

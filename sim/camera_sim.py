@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -78,6 +79,10 @@ class CameraSim:
         self._next_seed = seed
         self.episode = 0
         self.reset()
+        # how to build the scene again (EpisodeStatus.scene_seed / scene_path)
+        self.scene_path = str(Path(scene).resolve()) if isinstance(scene, (str, Path)) else ""
+        seed_ = None if self.scene_path else getattr(self.env.scene, "seed", None)
+        self.scene_seed = -1 if seed_ is None else int(seed_)
 
     # ------------------------------------------------------------------ episode
 
@@ -192,4 +197,6 @@ class CameraSim:
             "target": self.env.target.copy(),
             "target_name": self.env.target_name,
             "scene": self.env.scene.name,
+            "scene_seed": self.scene_seed,
+            "scene_path": self.scene_path,
         }

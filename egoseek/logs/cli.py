@@ -1,4 +1,5 @@
-"""``egoseek record``, ``egoseek play``, ``egoseek log info`` and ``egoseek log compare``."""
+"""``egoseek record``, ``egoseek play``, ``egoseek log info``, ``egoseek log compare`` and
+``egoseek log export`` (egoseek/foxglove/cli.py, with ``play --foxglove``)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import sys
 import textwrap
 from typing import Any
 
+from egoseek.foxglove.cli import add_export, add_play_options
 from egoseek.runtime.cli import add_key_options, apply_key_options
 
 EXIT_ERROR = 2
@@ -27,6 +29,7 @@ def register(commands: Any, bench: Any) -> None:
     log.set_defaults(func=lambda args: log.print_help() or EXIT_ERROR)
     _add_info(verbs)
     _add_compare(verbs)
+    add_export(verbs)
     if bench is not None:
         _add_bench(bench)
 
@@ -133,12 +136,14 @@ def _add_play(commands: Any) -> None:
         "Publish a log's messages on their original topics with their original timing (or "
         "--rate times faster). All topics are played in one log-time order: when playback "
         "cannot keep up, the whole timeline slows down (nothing is reordered or dropped) and "
-        "the total lag is reported at the end.",
+        "the total lag is reported at the end. With --foxglove there is no graph: the log "
+        "plays to Foxglove on a WebSocket server (docs/foxglove.md), once a client connects.",
         "examples:\n"
         "  egoseek play run.mcap\n"
         "  egoseek play run.mcap --rate 2 --loop --topics camera/depth,head/state\n"
         "  egoseek play run.mcap --start 1.5 --clock     # nodes with use_sim_time follow it\n"
-        "  egoseek play run.mcap --json                  # stats as JSON at the end",
+        "  egoseek play run.mcap --json                  # stats as JSON at the end\n"
+        "  egoseek play run.mcap --foxglove              # to Foxglove on ws://localhost:8765",
     )
     p.add_argument("file", help="the MCAP log")
     p.add_argument("--rate", type=_positive, default=1.0, help="speed factor (default 1)")
@@ -152,6 +157,7 @@ def _add_play(commands: Any) -> None:
                    help="wait S s for subscribers to connect before the first message (default 1)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the playback stats as JSON")
     add_key_options(p)
+    add_play_options(p)
     p.set_defaults(func=_play)
 
 
@@ -180,6 +186,10 @@ def _play(args: argparse.Namespace) -> int:
         rate=args.rate, loop=args.loop, topics=args.topics, start_s=args.start,
         clock=args.clock, clock_hz=args.clock_hz,
     )  # fmt: skip
+    if args.foxglove:
+        from egoseek.foxglove.cli import play_command
+
+        return play_command(args, reader, options)
     try:
         require_hub(parse_hub_address())  # says why: nothing there, or our keys refused
         node = Node("player")

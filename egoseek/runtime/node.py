@@ -31,6 +31,7 @@ from egoseek.messages import Clock
 from .address import AddressError, parse_hub_address
 from .params import NodeConfig, ParamError, check_param
 from .registry import HubUnavailable, RegistryClient, graph_info
+from .rosout import attach_rosout
 from .security import SecurityError, Transport
 from .service import Client, ServiceServer
 from .topics import Dispatcher, Publisher, RawCallback, Subscription, recv_parts, send_parts
@@ -133,6 +134,7 @@ class Node:
             target=self._heartbeat_loop, name=f"{self.name}-heartbeat", daemon=True
         )
         self._heartbeat.start()
+        self._rosout = attach_rosout(self) if config.rosout else None  # the launcher's nodes
         _LIVE_NODES.add(self)
         if handle_signals and threading.current_thread() is threading.main_thread():
             _install_signal_handlers()
@@ -348,6 +350,8 @@ class Node:
         if self._closed:
             return
         self._closed = True
+        if self._rosout is not None:
+            self.log.removeHandler(self._rosout)
         self._stopping.set()
         self._registry_wake.set()
         self._heartbeat.join(timeout=2.0)

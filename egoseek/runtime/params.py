@@ -13,6 +13,7 @@ REMAP_ENV = "EGOSEEK_REMAP"
 NAME_ENV = "EGOSEEK_NODE_NAME"
 SIM_TIME_ENV = "EGOSEEK_USE_SIM_TIME"
 HWM_ENV = "EGOSEEK_HWM"  # messages queued per socket before new ones are dropped
+ROSOUT_ENV = "EGOSEEK_ROSOUT"  # 1: log records also go out on `rosout` (the launcher sets it)
 
 
 class ParamError(TypeError):
@@ -32,6 +33,7 @@ class NodeConfig:
     remap: dict[str, str]
     use_sim_time: bool
     hwm: int = 1000
+    rosout: bool = False
 
     @classmethod
     def from_environ(cls, environ: Mapping[str, str] | None = None) -> NodeConfig:
@@ -47,6 +49,7 @@ class NodeConfig:
             remap=remap,
             use_sim_time=env.get(SIM_TIME_ENV, "").strip().lower() in ("1", "true", "yes", "on"),
             hwm=_positive_int(env, HWM_ENV, 1000),
+            rosout=env.get(ROSOUT_ENV, "").strip().lower() in ("1", "true", "yes", "on"),
         )
 
 

@@ -1,0 +1,1 @@
+"""Package data, installed as ``egoseek.layouts``: the Foxglove layout (docs/foxglove.md)."""
