@@ -1,5 +1,7 @@
-"""Test helpers for Foxglove: decoding with the foxglove-sdk's protobuf schemas, and a WebSocket
-client that speaks Foxglove's subprotocol (the `websockets` package, in a thread of its own)."""
+"""A Foxglove viewer stand-in: a WebSocket client that speaks Foxglove's subprotocol (the
+``websockets`` package, in a thread of its own), and decoding with the foxglove-sdk's protobuf
+schemas. ``egoseek bench pipeline --foxglove`` watches the bridge with it; the tests read what
+the bridge and the player send with it."""
 
 from __future__ import annotations
 
@@ -39,12 +41,21 @@ def stamp(timestamp) -> float:
 
 
 class FoxgloveClient:
-    """Connects to ``ws://127.0.0.1:PORT``, subscribes to ``topics`` once advertised, and keeps
-    every message as ``(log_time_ns, payload)`` per topic. ``read_delay`` makes it a slow
-    reader (it sleeps before each receive); ``stalled`` one that stops reading altogether."""
+    """Connects to ``ws://127.0.0.1:PORT``, subscribes to ``topics`` (None: every channel) once
+    advertised, and keeps every message as ``(log_time_ns, payload)`` per topic (only a count
+    with ``keep=False``). ``read_delay`` makes it a slow reader (it sleeps before each receive);
+    setting ``stalled`` one that stops reading altogether."""
 
-    def __init__(self, port: int, topics: list[str], read_delay: float = 0.0) -> None:
-        self.port, self.topics, self.read_delay = port, set(topics), read_delay
+    def __init__(
+        self,
+        port: int,
+        topics: list[str] | None = None,
+        read_delay: float = 0.0,
+        keep: bool = True,
+    ) -> None:
+        self.port, self.read_delay, self.keep = port, read_delay, keep
+        self.topics = None if topics is None else set(topics)
+        self.counts: dict[str, int] = {}
         self.channels: dict[str, dict] = {}
         self.messages: dict[str, list[tuple[int, bytes]]] = {}
         self.connected = threading.Event()
@@ -115,7 +126,10 @@ class FoxgloveClient:
                     await self._control(ws, json.loads(frame), subscriptions)
                 elif frame[0] == 1:  # message data: u32 subscription, u64 log time, payload
                     sub, log_time = struct.unpack_from("<IQ", frame, 1)
-                    self.messages.setdefault(subscriptions[sub], []).append((log_time, frame[13:]))
+                    topic = subscriptions[sub]
+                    self.counts[topic] = self.counts.get(topic, 0) + 1
+                    if self.keep:
+                        self.messages.setdefault(topic, []).append((log_time, frame[13:]))
 
     async def _control(self, ws, message: dict, subscriptions: dict[int, str]) -> None:
         if message["op"] != "advertise":
@@ -123,7 +137,7 @@ class FoxgloveClient:
         wanted = []
         for channel in message["channels"]:
             self.channels[channel["topic"]] = channel
-            if channel["topic"] in self.topics:
+            if self.topics is None or channel["topic"] in self.topics:
                 sub = len(subscriptions) + 1
                 subscriptions[sub] = channel["topic"]
                 wanted.append({"id": sub, "channelId": channel["id"]})
