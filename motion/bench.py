@@ -50,8 +50,13 @@ def inprocess_steps_per_s(
     return done / (time.perf_counter() - start)
 
 
-def pipeline(character: str, policy_name: str, T: int, M: int, duration: float, seed: int) -> dict:
-    """Run the graph for ``duration`` seconds of stepping; return rates and latencies."""
+def pipeline(
+    character: str, policy_name: str, T: int, M: int, duration: float, seed: int,
+    foxglove: bool = False,
+) -> dict:  # fmt: skip
+    """Run the graph for ``duration`` seconds of stepping; return rates and latencies. With
+    ``foxglove``, then also the control rate without and with the Foxglove bridge node in turn
+    (egoseek.foxglove.bench.bridge_windows), in the same graph."""
     from egoseek.messages import BodyPose, DepthImage, HeadCommand
     from egoseek.runtime import Node
     from egoseek.runtime.testing import HubProcess, NodeProcess, node_environment
@@ -94,6 +99,17 @@ def pipeline(character: str, policy_name: str, T: int, M: int, duration: float, 
             first = len(steps)
             watcher.spin_until(lambda: False, timeout=duration)
             window = steps[first:]
+            if foxglove:
+                from egoseek.foxglove.bench import bridge_windows
+
+                def measure(seconds: float) -> float:
+                    start = len(steps)
+                    watcher.spin_until(lambda: False, timeout=seconds)
+                    span = steps[start:]
+                    return (len(span) - 1) / (span[-1] - span[0]) if len(span) > 1 else 0.0
+
+                spin = lambda s: watcher.spin_until(lambda: False, timeout=s)  # noqa: E731
+                bridge = bridge_windows(hub.env, logs, spin, measure, duration)
         finally:
             for proc in reversed(procs):
                 proc.stop()
@@ -101,6 +117,7 @@ def pipeline(character: str, policy_name: str, T: int, M: int, duration: float, 
     elapsed = window[-1] - window[0] if len(window) > 1 else float("nan")
     lat = np.array(latencies) * 1000.0
     return {
+        **({"foxglove": bridge} if foxglove else {}),
         "control_hz": (len(window) - 1) / elapsed if len(window) > 1 else 0.0,
         "latency_p50_ms": float(np.percentile(lat, 50)) if len(lat) else float("nan"),
         "latency_p99_ms": float(np.percentile(lat, 99)) if len(lat) else float("nan"),

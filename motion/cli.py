@@ -33,11 +33,15 @@ error at the end of a straight line (0.8 m/s), a turn on the spot (1 rad/s to 90
 BENCH_PIPELINE_EXAMPLES = """examples:
   egoseek bench pipeline --json     # {"control_hz": .., "latency_p50_ms": .., "latency_p99_ms": ..}
   egoseek bench pipeline --character fetch --M 1 --duration 20
+  egoseek bench pipeline --foxglove --json   # also with the Foxglove bridge (and viewers) in turn
 
 Starts a hub and the camera, policy, head (sim), motion and replanner nodes as processes; the
 replanner runs as fast as its services answer. control_hz: executed steps (body/pose) per
 second; latency: from a camera/depth frame's stamp to the next head/command (wall clock).
-Baseline in the same run: inprocess_hz, the same replanner in one process without messages."""
+Baseline in the same run: inprocess_hz, the same replanner in one process without messages.
+--foxglove then measures the same graph --duration s at a time: without the bridge, with the
+bridge node (no viewer), with a viewer subscribed to every channel, with a slow viewer, and
+without the bridge again; ratios are against the mean of the two windows without it."""
 
 
 DEMO_EXAMPLES = """examples:
@@ -150,6 +154,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     bp.add_argument("--M", type=int, default=3, help="executed steps per plan (3)")
     bp.add_argument("--duration", type=float, default=15.0, help="seconds measured (15)")
     bp.add_argument("--seed", type=int, default=0, help="home seed and scenario (0)")
+    bp.add_argument("--foxglove", action="store_true",
+                    help="also measure with the Foxglove bridge node, in the same graph")  # fmt: skip
     bp.add_argument("--json", action="store_true", help="print JSON")
     bp.set_defaults(func=_guarded(cmd_bench_pipeline))
 
@@ -349,7 +355,8 @@ def cmd_bench_pipeline(args: argparse.Namespace) -> int:
     if not 1 <= args.M <= args.T:
         raise CliError(f"need 1 <= M <= T, got M={args.M} T={args.T}")
     try:
-        result = pipeline(args.character, policy, args.T, args.M, args.duration, args.seed)
+        result = pipeline(args.character, policy, args.T, args.M, args.duration, args.seed,
+                          args.foxglove)  # fmt: skip
     except RuntimeError as exc:
         raise CliError(str(exc)) from None
     result["inprocess_hz"] = inprocess_steps_per_s(
@@ -362,6 +369,8 @@ def cmd_bench_pipeline(args: argparse.Namespace) -> int:
         for key in ("control_hz", "latency_p50_ms", "latency_p99_ms", "inprocess_hz", "steps"):
             print(f"{key:>16}: {result[key]:.2f}")
         print(f"{'logs':>16}: {result['logs']}")
+        for key, value in result.get("foxglove", {}).items():
+            print(f"{'foxglove ' + key:>28}: {value}")
     return 0
 
 

@@ -10,6 +10,8 @@ Three measurements, all on this machine in one run:
 - **play**: a 500 Hz two-topic log played into an in-process sink; the error of the spacing
   between consecutive messages against the log's 2 ms (p50, p99), and the player's reported lag
   (how far the whole timeline slowed down).
+- **export**: ``egoseek log export --foxglove`` of the demo's log (``--export-log``), against the
+  log's own duration and against only reading it (egoseek/foxglove/bench.py).
 
 ``python -m egoseek.logs.bench writer PATH`` is the writer process of the kill measurement.
 """
@@ -41,10 +43,13 @@ REPEATS = 3
 
 
 def run(args: argparse.Namespace) -> int:
+    from egoseek.foxglove.bench import bench_export
+
     results = {
         "write": [bench_write(kind, args.count) for kind in ("head_state", "depth_84x84")],
         "kill": bench_kill(args.kill_runs),
         "play": bench_play(),
+        "export": bench_export(args.export_log, args.export_repeat),
     }
     if args.json:
         print(json.dumps(results, indent=2))
@@ -197,6 +202,18 @@ def _table(results: dict) -> str:
         f"{p['spacing_error_p50_us']} us, p99 {p['spacing_error_p99_us']} us; "
         f"lag {p['lag_s']} s ({p['slowdowns']} slowdowns)"
     )
+    e = results["export"]
+    if "skipped" in e:
+        lines.append(f"export: skipped: {e['skipped']}")
+    else:
+        lines.append(
+            f"export --foxglove: {e['log']} ({e['log_duration_s']} s, {e['messages']} msgs) in "
+            f"{e['export_s']} s: {e['speedup']}x faster than the log (target 5x); "
+            f"--only-foxglove {e['only_foxglove_s']} s; reading and decoding alone "
+            f"{e['read_and_decode_s']} s; peak RSS {e['peak_rss_mb']} MB, "
+            f"{e['repeated_peak_rss_mb']} MB for the log {e['repeat']} times over "
+            f"({e['repeated_log_duration_s']} s, exported in {e['repeated_export_s']} s)"
+        )
     return "\n".join(lines)
 
 

@@ -348,11 +348,17 @@ def _add_bench(bench: Any) -> None:
         "recording cost vs plain mcap, SIGKILL loss, playback timing",
         "Measure, in one run: write throughput of egoseek's LogWriter against mcap's plain "
         "Writer on the same messages; what a SIGKILLed 100 Hz writer loses; how late a "
-        "500 Hz playback keeps the spacing of messages. Takes about 20 s.",
-        "examples:\n  egoseek bench logs\n  egoseek bench logs --json --kill-runs 5",
+        "500 Hz playback keeps the spacing of messages; how fast the demo's log exports for "
+        "Foxglove (against the log's duration). Takes about a minute.",
+        "examples:\n  egoseek bench logs\n  egoseek bench logs --json --kill-runs 5\n"
+        "  egoseek bench logs --export-log runs/long.mcap",
     )
     p.add_argument("--count", type=int, default=2000, help="messages per write measurement")
     p.add_argument("--kill-runs", type=int, default=3, help="SIGKILL trials (default 3)")
+    p.add_argument("--export-log", default=None, metavar="FILE",
+                   help="the log to export (default: demo_out/run.mcap, from `egoseek demo`)")  # fmt: skip
+    p.add_argument("--export-repeat", type=int, default=10, metavar="N",
+                   help="also export the log N times over, for memory (default 10)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_bench_logs)
 
