@@ -41,7 +41,7 @@ from egoseek.messages import (
 MAX_DEPTH_M = 5.0  # DepthImage.depth is z-depth / 5 m (docs/contracts.md, sim/render.py)
 FOV_DEG = 90.0  # the camera's horizontal field of view
 BODY_RADIUS_M = 0.25  # the abstract body's cylinder (sim/agent.py AgentConfig.radius)
-FRUSTUM_M = 1.0  # how far the drawn frustum reaches
+FRUSTUM_M = 0.6  # how far the drawn frustum reaches
 OPTICAL = (-0.5, 0.5, -0.5, 0.5)  # head (x fwd, y left, z up) -> camera (z fwd, x right, y down)
 
 # egoseek topic -> the message type the conversions expect on it
