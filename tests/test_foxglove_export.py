@@ -256,7 +256,9 @@ def test_the_shipped_layout_reads_only_foxglove_channels_we_write():
     assert set(topics) <= set(CHANNELS), set(topics) - set(CHANNELS)
     assert {"/camera/depth", "/camera/mask", "/tf", "/scene/home", "/rosout"} <= set(topics)
     layout = load_layout()
-    labels = {p["value"]: p["label"] for c in layout["configById"].values() for p in c.get("paths", [])}
+    labels = {
+        p["value"]: p["label"] for c in layout["configById"].values() for p in c.get("paths", [])
+    }
     assert labels["/episode/progress.joints[0].position"].startswith(PROGRESS[0].replace("_", " "))
     assert labels["/episode/progress.joints[1].position"] == PROGRESS[1]
     panels = json.dumps(layout["layout"])

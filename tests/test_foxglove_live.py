@@ -43,7 +43,9 @@ def metres(message) -> np.ndarray:
     return np.frombuffer(message.data, "<f4").reshape(message.height, message.width)
 
 
-def test_the_bridge_sends_the_newest_frame_drops_the_rest_and_counts_them(hub, spawn_node, make_node):
+def test_the_bridge_sends_the_newest_frame_drops_the_rest_and_counts_them(
+    hub, spawn_node, make_node
+):
     port = free_port()
     bridge = start_bridge(spawn_node, port, rate=5.0, stats_period=0.5)
     node = make_node("camera")
@@ -99,7 +101,9 @@ def test_scene_logs_and_bad_messages_through_the_bridge(hub, spawn_node, make_no
     status_pub = talker.publisher("episode/status", EpisodeStatus)
     pose_pub = talker.publisher("character/pose", CharacterPose)
     log_pub = talker.publisher(ROSOUT_TOPIC, Log)
-    hub.wait_for(lambda g: "foxglove" in g["topics"].get("episode/status", {}).get("subscribers", []))
+    hub.wait_for(
+        lambda g: "foxglove" in g["topics"].get("episode/status", {}).get("subscribers", [])
+    )
     topics = ["/scene/home", "/rosout", "/scene/target", "/scene/character"]
     with FoxgloveClient(port, topics) as client:
         client.wait_for(lambda: set(topics) <= set(client.channels), 10)
@@ -170,7 +174,9 @@ def test_play_foxglove_serves_a_log_without_a_graph(tmp_path):
     topics = ["/camera/depth", "/scene/home", "vendor/widget"]
     try:
         with FoxgloveClient(port, topics) as client:
-            client.wait_for(lambda: set(topics) <= set(client.channels) or player.poll() is not None, 60)
+            client.wait_for(
+                lambda: set(topics) <= set(client.channels) or player.poll() is not None, 60
+            )
             out, err = player.communicate(timeout=60)
     finally:
         player.kill()

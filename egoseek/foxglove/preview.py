@@ -107,7 +107,9 @@ def _draw_entity(plotter, pv, entity, pose: np.ndarray) -> None:
 
     for tri in entity.triangles:
         points = world(np.array([[p.x, p.y, p.z] for p in tri.points]))
-        faces = np.column_stack([np.full(len(points) // 3, 3), np.arange(len(points)).reshape(-1, 3)])
+        faces = np.column_stack(
+            [np.full(len(points) // 3, 3), np.arange(len(points)).reshape(-1, 3)]
+        )
         mesh = pv.PolyData(points, faces.ravel())
         rgb = np.array([_color(c) for c in tri.colors]) if tri.colors else None
         if rgb is not None:
@@ -127,11 +129,15 @@ def _draw_entity(plotter, pv, entity, pose: np.ndarray) -> None:
             poly = pv.lines_from_points(points)
         plotter.add_mesh(poly, color=_color(line.color), line_width=max(2, 60 * line.thickness))
     for cyl in entity.cylinders:
-        centre = world(np.array([[cyl.pose.position.x, cyl.pose.position.y, cyl.pose.position.z]]))[0]
+        centre = world(np.array([[cyl.pose.position.x, cyl.pose.position.y, cyl.pose.position.z]]))[
+            0
+        ]
         shape = pv.Cylinder(centre, pose[:3, 2], cyl.size.x / 2, cyl.size.z)
         plotter.add_mesh(shape, color=_color(cyl.color), opacity=max(cyl.color.a, 0.3))
     for ball in entity.spheres:
-        centre = world(np.array([[ball.pose.position.x, ball.pose.position.y, ball.pose.position.z]]))[0]
+        centre = world(
+            np.array([[ball.pose.position.x, ball.pose.position.y, ball.pose.position.z]])
+        )[0]
         plotter.add_mesh(pv.Sphere(radius=ball.size.x / 2, center=centre), color=_color(ball.color))
     for text in entity.texts:
         at = world(np.array([[text.pose.position.x, text.pose.position.y, text.pose.position.z]]))
