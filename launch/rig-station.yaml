@@ -1,12 +1,13 @@
 # The workstation's half of a two-machine graph: the search policy and the replanner, joining
-# the hub that rig-robot.yaml runs on the robot (so: --no-hub). Optional: a recorder and an
-# offscreen viewer, here where the disk and the cores are. docs/security.md has the set-up:
+# the hub that rig-robot.yaml runs on the robot (so: --no-hub). Optional: a recorder, an
+# offscreen viewer and a Foxglove server (foxglove:=true), here where the disk and the cores
+# are. docs/security.md has the set-up:
 #   station$ egoseek launch rig-station --hub tcp://ROBOT_IP:7400 --keys ~/.egoseek/keys --no-hub episodes:=3
 # The launch ends (exit 0) once the replanner has run its episodes. character and the scene
 # must be the robot's.
 description: >-
-  workstation side of a two-machine graph: policy and replanner (plus recorder and viewer when
-  asked), joining the robot's hub (--no-hub)
+  workstation side of a two-machine graph: policy and replanner (plus recorder, viewer and
+  Foxglove server when asked), joining the robot's hub (--no-hub)
 arguments:
   - {name: character, default: biped, choices: [fetch, biped, pfnn], description: "the robot's motion generator"}
   - {name: policy, default: default, description: "default (the shipped policy) | PATH to a policy.pt | random | noisy"}
@@ -25,7 +26,15 @@ arguments:
   - {name: overwrite, default: false, description: replace an existing record file}
   - {name: video, default: "", description: "write a third-person + first-person video here (.mp4; empty: no viewer)"}
   - {name: viewer_fps, default: 5.0, description: "frames per second the viewer renders"}
+  - {name: foxglove, default: false, description: "serve the run to Foxglove on this machine (docs/foxglove.md)"}
+  - {name: foxglove_port, default: 8765, description: "foxglove:=true: the WebSocket server's port"}
+  - {name: foxglove_host, default: 127.0.0.1, description: "foxglove:=true: the address to bind (0.0.0.0: every interface)"}
 nodes:
+  - name: foxglove
+    node: foxglove_bridge
+    if: $(arg foxglove)
+    required: true
+    params: {port: $(arg foxglove_port), host: $(arg foxglove_host)}
   - name: recorder
     node: recorder
     if_set: $(arg record)

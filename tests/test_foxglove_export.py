@@ -194,7 +194,9 @@ def test_the_scene_can_be_named_when_the_log_does_not_say(tmp_path):
     assert "cannot build the scene" in report.missing["/scene/home"][0]
 
 
-def test_cli_json_and_bad_inputs(run, tmp_path):
+def test_cli_json_and_bad_inputs(run, tmp_path, capsys):
+    from egoseek.cli import main as cli_main
+
     out = tmp_path / "x.mcap"
     result = egoseek("log", "export", str(run["log"]), "--foxglove", "-o", str(out), "--json")
     assert result.returncode == 0, result.stderr
@@ -211,10 +213,12 @@ def test_cli_json_and_bad_inputs(run, tmp_path):
         ((str(run["log"]), "-o", str(tmp_path / "y.mcap")), "--foxglove"),
         ((str(run["log"]), "--foxglove", "-o", str(tmp_path / "nodir" / "y.mcap")), "no folder"),
     ]
-    for args, words in cases:
-        result = egoseek("log", "export", *args)
-        assert result.returncode == 2 and words in result.stderr, (args, result.stderr)
-        assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
+    for args, words in cases:  # the same CLI in this process (a process each costs ~1 s)
+        capsys.readouterr()
+        code = cli_main(["log", "export", *args])
+        err = capsys.readouterr().err
+        assert code == 2 and words in err, (args, err)
+        assert err.count("\n") == 1 and err.startswith("error: "), err
     assert not list(tmp_path.glob("*.partial")) and not (tmp_path / "y.mcap").exists()
 
 

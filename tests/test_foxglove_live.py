@@ -88,7 +88,7 @@ def test_a_stalled_viewer_loses_its_own_messages_and_holds_back_no_one(hub, spaw
             pub.publish(last)
             node.spin_once(0.01)
         assert viewer.wait_for(lambda: any(
-            np.array_equal(metres(m), last.depth * np.float32(5)) for _, m in viewer.decoded("/camera/depth")[-3:]
+            np.array_equal(metres(m), last.depth * np.float32(5)) for _, m in viewer.decoded("/camera/depth", last=3)
         ), 15), "the reading viewer fell behind the stalled one"  # fmt: skip
     assert bridge.wait_for_output("full", timeout=10)  # the SDK: "outbox for client ... full"
     assert bridge.poll() is None
@@ -169,7 +169,7 @@ def test_play_foxglove_serves_a_log_without_a_graph(tmp_path):
     write_run_log(log)
     port = free_port()
     argv = [sys.executable, "-m", "egoseek", "play", str(log), "--foxglove", "--port", str(port),
-            "--rate", "2", "--json"]  # fmt: skip
+            "--rate", "2", "--delay", "0.2", "--json"]  # fmt: skip
     player = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     topics = ["/camera/depth", "/scene/home", "vendor/widget"]
     try:
@@ -213,19 +213,73 @@ def test_play_foxglove_refuses_clock_and_a_port_in_use(tmp_path):
     )
 
 
-def resolved(*arguments: str) -> dict:
-    result = subprocess.run([sys.executable, "-m", "egoseek", "launch", *arguments, "--print",
-                             "--json"], capture_output=True, text=True, timeout=60)  # fmt: skip
-    assert result.returncode == 0, result.stderr
-    return {node["name"]: node for node in json.loads(result.stdout)["nodes"]}
+def resolved(capsys, *arguments: str) -> dict:
+    """``egoseek launch ... --print --json``, in this process: the nodes it would start."""
+    from egoseek.cli import main as cli_main
+
+    capsys.readouterr()
+    code = cli_main(["launch", *arguments, "--print", "--json"])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    return {node["name"]: node for node in json.loads(out)["nodes"]}
 
 
-def test_foxglove_true_adds_the_bridge_to_sim_and_rig():
-    assert "foxglove" not in resolved("sim")
-    sim = resolved("sim", "foxglove:=true", "foxglove_port:=9001")["foxglove"]
+def test_foxglove_true_adds_the_bridge_to_sim_rig_and_the_station(capsys):
+    assert "foxglove" not in resolved(capsys, "sim")
+    sim = resolved(capsys, "sim", "foxglove:=true", "foxglove_port:=9001")["foxglove"]
     assert sim["required"] and sim["params"] == {"port": 9001, "host": "127.0.0.1"}
     assert sim["argv"][-1] == "egoseek.nodes.foxglove_bridge"
-    rig = resolved("rig", "foxglove:=true", "foxglove_host:=0.0.0.0")
+    rig = resolved(capsys, "rig", "foxglove:=true", "foxglove_host:=0.0.0.0")
     assert rig["foxglove"]["params"] == {"port": 8765, "host": "0.0.0.0"} and "replanner" in rig
-    head_only = resolved("rig", "foxglove:=true", "pipeline:=false")
+    head_only = resolved(capsys, "rig", "foxglove:=true", "pipeline:=false")
     assert set(head_only) == {"head", "camera", "foxglove"}
+    station = resolved(capsys, "rig-station", "--no-hub", "foxglove:=true")
+    assert station["foxglove"]["params"] == {"port": 8765, "host": "127.0.0.1"}
+    assert "foxglove" not in resolved(capsys, "rig-station", "--no-hub")
+
+
+def test_launch_sim_foxglove_serves_the_depth_that_topic_echo_shows():
+    """The issue's live check: `launch sim foxglove:=true`, a Foxglove client on /camera/depth
+    and `topic echo camera/depth` side by side; the frames they both saw have equal pixels."""
+    import os
+    import signal
+
+    from egoseek.logs.writer import stamp_to_ns
+    from egoseek.runtime.testing import short_tempdir
+
+    hub, port = short_tempdir("eg-fox-"), free_port()
+    argv = [sys.executable, "-m", "egoseek", "launch", "sim", "--hub", str(hub),
+            "policy:=random", "episodes:=0", "rate:=10", "foxglove:=true",
+            f"foxglove_port:={port}"]  # fmt: skip
+    launcher = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        with FoxgloveClient(port, ["/camera/depth"]) as client:
+            assert client.wait_for(lambda: client.messages.get("/camera/depth"), 120), (
+                launcher.poll()
+            )
+            echo = subprocess.run(
+                [sys.executable, "-m", "egoseek", "topic", "echo", "camera/depth", "--count",
+                 "3", "--full", "--json", "--timeout", "30"],
+                capture_output=True, text=True, timeout=60, env={**os.environ, "EGOSEEK_HUB": str(hub)},
+            )  # fmt: skip
+            assert echo.returncode == 0, echo.stderr
+            echoed = {stamp_to_ns(m["stamp"]): m for m in map(json.loads, echo.stdout.splitlines())}
+
+            def seen() -> dict:
+                return {
+                    m.timestamp.seconds * 10**9 + m.timestamp.nanos: m
+                    for _, m in client.decoded("/camera/depth")
+                }
+
+            assert client.wait_for(lambda: set(echoed) & set(seen()), 10), "no frame seen by both"
+            got = seen()
+            for ns in set(echoed) & set(got):
+                depth = np.array(echoed[ns]["depth"], np.float32) * np.float32(5)
+                assert np.array_equal(metres(got[ns]), depth)
+    finally:
+        launcher.send_signal(signal.SIGINT)
+        try:
+            launcher.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            launcher.kill()
+            launcher.communicate()

@@ -85,9 +85,11 @@ class FoxgloveClient:
             time.sleep(0.05)
         return predicate()
 
-    def decoded(self, topic: str) -> list[tuple[int, object]]:
+    def decoded(self, topic: str, last: int = 0) -> list[tuple[int, object]]:
+        """``(log_time_ns, message)`` of every message kept on ``topic`` (the ``last`` ones)."""
         decode = decoder(self.channels[topic]["schemaName"])
-        return [(t, decode(data)) for t, data in list(self.messages.get(topic, []))]
+        kept = list(self.messages.get(topic, []))
+        return [(t, decode(data)) for t, data in (kept[-last:] if last else kept)]
 
     def _run(self) -> None:
         try:
@@ -101,7 +103,9 @@ class FoxgloveClient:
 
         for _ in range(100):  # the server may still be starting
             try:
-                ws = await websockets.connect(f"ws://127.0.0.1:{self.port}",
+                # close_timeout: a stalled client's closing handshake waits behind the
+                # server's backlog to it; a viewer stand-in need not wait for it
+                ws = await websockets.connect(f"ws://127.0.0.1:{self.port}", close_timeout=0.5,
                                               subprotocols=[SUBPROTOCOL], max_size=None)  # fmt: skip
                 break
             except OSError:
