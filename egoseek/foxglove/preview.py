@@ -132,7 +132,9 @@ def _draw_entity(plotter, pv, entity, pose: np.ndarray) -> None:
         centre = world(np.array([[cyl.pose.position.x, cyl.pose.position.y, cyl.pose.position.z]]))[
             0
         ]
-        shape = pv.Cylinder(centre, pose[:3, 2], cyl.size.x / 2, cyl.size.z)
+        shape = pv.Cylinder(
+            center=centre, direction=pose[:3, 2], radius=cyl.size.x / 2, height=cyl.size.z
+        )
         plotter.add_mesh(shape, color=_color(cyl.color), opacity=max(cyl.color.a, 0.3))
     for ball in entity.spheres:
         centre = world(
@@ -158,7 +160,7 @@ def render_layout(path: str | Path, out: str | Path, at: float | None = None) ->
     t = depths[-1][0] if at is None and depths else start + (at or 0.0)
     fig = plt.figure(figsize=(16, 8.4), dpi=100, facecolor="#1d1f23")
     grid = fig.add_gridspec(5, 4, width_ratios=[1.2, 1.2, 1, 1], left=0.01, right=0.99,
-                            top=0.95, bottom=0.05, wspace=0.12, hspace=0.6)  # fmt: skip
+                            top=0.91, bottom=0.05, wspace=0.12, hspace=0.6)  # fmt: skip
     ax3d = fig.add_subplot(grid[:, :2])
     ax3d.imshow(render_3d(channels, t))
     ax3d.set_axis_off()
