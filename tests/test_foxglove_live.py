@@ -64,10 +64,19 @@ def test_the_bridge_sends_the_newest_frame_drops_the_rest_and_counts_them(
         ), 10), "the newest frame never arrived"  # fmt: skip
         received = len(client.messages["/camera/depth"])
     assert 1 <= received < published / 2
-    out = bridge.wait_for_output("dropped", timeout=10)
-    counts = [int(line.split("camera/depth ")[1].split(")")[0].split(",")[0])
-              for line in out.splitlines() if "superseded (" in line and "camera/depth " in line]  # fmt: skip
-    assert counts and max(counts) >= published - received - 5, out
+
+    def dropped() -> list[int]:  # the camera/depth counts of the stats lines so far
+        return [int(line.split("camera/depth ")[1].split(")")[0].split(",")[0])
+                for line in bridge.output().splitlines()
+                if "superseded (" in line and "camera/depth " in line]  # fmt: skip
+
+    # a stats line every 0.5 s: the first ones may predate the last drops (a loaded machine)
+    deadline = time.monotonic() + 15
+    while not (counts := dropped()) or max(counts) < published - received - 5:
+        if time.monotonic() > deadline:
+            break
+        time.sleep(0.1)
+    assert counts and max(counts) >= published - received - 5, bridge.output()
 
 
 def test_a_stalled_viewer_loses_its_own_messages_and_holds_back_no_one(hub, spawn_node, make_node):
