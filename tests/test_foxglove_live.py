@@ -5,6 +5,7 @@ speaking Foxglove's subprotocol (egoseek.foxglove.client, on the `websockets` pa
 from __future__ import annotations
 
 import json
+import re
 import socket
 import subprocess
 import sys
@@ -65,18 +66,20 @@ def test_the_bridge_sends_the_newest_frame_drops_the_rest_and_counts_them(
         received = len(client.messages["/camera/depth"])
     assert 1 <= received < published / 2
 
-    def dropped() -> list[int]:  # the camera/depth counts of the stats lines so far
-        return [int(line.split("camera/depth ")[1].split(")")[0].split(",")[0])
-                for line in bridge.output().splitlines()
-                if "superseded (" in line and "camera/depth " in line]  # fmt: skip
+    def last_counts() -> tuple[int, int, int] | None:  # received, sent, dropped camera/depth
+        found = re.findall(r"received (\d+), sent (\d+) .* \(camera/depth (\d+)", bridge.output())
+        return tuple(int(n) for n in found[-1]) if found else None
 
     # a stats line every 0.5 s: the first ones may predate the last drops (a loaded machine)
     deadline = time.monotonic() + 15
-    while not (counts := dropped()) or max(counts) < published - received - 5:
+    while (counts := last_counts()) is None or counts[2] < published / 2:
         if time.monotonic() > deadline:
             break
         time.sleep(0.1)
-    assert counts and max(counts) >= published - received - 5, bridge.output()
+    assert counts is not None, bridge.output()
+    got, sent, dropped = counts
+    # most frames were superseded, and every frame received was sent or dropped (one may wait)
+    assert dropped >= published / 2 and sent + dropped >= got - 1, bridge.output()
 
 
 def test_a_stalled_viewer_loses_its_own_messages_and_holds_back_no_one(hub, spawn_node, make_node):
