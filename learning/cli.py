@@ -33,6 +33,7 @@ EVAL_EXAMPLES = """examples:
 --zero-input NAME[,NAME] zeroes inputs while everything else runs unchanged. A trained policy
 zeroes inputs of its network (its map and memory are still built from the real frames):
   default.pt (the cloned planner): depth, mask, head, map, target, blocked, hint, prev_action
+  a --recipe search policy: depth, map, mask, head, height, target, blocked
 A policy without a network has its observation zeroed before it acts:
   planner, frontier, random: depth, mask, head, odometry (the body seems never to move)
 An unknown name is refused with the list of the policy's own.
@@ -40,7 +41,8 @@ An unknown name is refused with the list of the policy's own.
 --odometry-noise XY,YAW adds zero-mean Gaussian noise to each moving step of the odometry a
 policy builds its map with: XY metres on the forward and left components, YAW radians
 (the issue's protocol: 0.02,0.02). The scenarios are the same with or without it.
-Policies: default (shipped), a policy.pt path (or a run folder), random, noisy (random until the
+Policies: default (shipped: the cloned planner), search (shipped: the learned searcher,
+learning/policies/search.md), a policy.pt path (or a run folder), random, noisy (random until the
 target is seen, then the default policy; noisy:PATH for another), frontier (map + frontiers +
 gaze sweeps, using odometry)."""
 
@@ -104,7 +106,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     ev.add_argument(
         "--policy",
         default="default",
-        help="default | PATH | random | noisy | frontier | frontier-simple | frontier-smooth | "
+        help="default | search | PATH | random | noisy | frontier | frontier-simple | frontier-smooth | "
         "planner | planner-forward",  # policy.BASELINES, not imported: keeps --help fast
     )
     ev.add_argument("--episodes", type=int, default=100, help="scenarios per cell (100)")
@@ -248,7 +250,7 @@ def _table1(args: argparse.Namespace, noise=None) -> int:
         print(
             "egoseek eval: no --no-head-policy given, the ablation row is left out", file=sys.stderr
         )
-    learned = hasattr(main, "actor")
+    learned = hasattr(main, "actor") or hasattr(main, "net")  # a trained policy of either kind
     if learned:  # the paper's noisy search wraps the policy under evaluation
         rows["noisy"] = load_policy(f"noisy:{args.policy}", device=args.device, seed=args.seed)
     else:

@@ -105,7 +105,7 @@ class SearchRecipe:
         return cls(**data)
 
 
-SMOKE = SearchRecipe(rounds=2, episodes_per_round=2, updates_per_round=3, batch_size=4,
+SMOKE = SearchRecipe(net=GoalNetConfig(channels=(4, 8, 16), vector_hidden=16), rounds=2, episodes_per_round=2, updates_per_round=3, batch_size=4,
                      train_homes=1, max_steps=8, rl_iterations=2, rl_episodes=2,
                      rl_value_warmup=1, rl_minibatch=8)  # fmt: skip
 """A recipe small enough for the tests (seconds)."""
@@ -284,10 +284,11 @@ def train_search(recipe: SearchRecipe, out: str | Path, *, seed: int = 0, resume
         summary = {}
         if run["round"] < recipe.rounds:
             summary = _imitation(ctx, policy, env, data)
-            if recipe.rl_iterations > 0:
-                for group in optimiser.param_groups:
-                    group["lr"] = recipe.rl_lr
+        if run["rl_iteration"] == 0:  # imitation alone: what RL adds is measured against it
+            _save(out, IMITATION_POLICY, ctx.payload())
         if run["rl_iteration"] < recipe.rl_iterations:
+            for group in optimiser.param_groups:
+                group["lr"] = recipe.rl_lr
             summary = _reinforcement(ctx, policy, env)
         return summary
     finally:
@@ -355,7 +356,6 @@ def _imitation(ctx: _RunContext, policy: GoalMapPolicy, env, data) -> dict:
         np.savez(ctx.out / (DATASET + ".tmp.npz"), **data)
         os.replace(ctx.out / (DATASET + ".tmp.npz"), ctx.out / DATASET)
         ctx.save()
-    _save(ctx.out, IMITATION_POLICY, ctx.payload())
     return summary
 
 

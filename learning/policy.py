@@ -32,6 +32,7 @@ from .baselines import MAX_STEP, TEACHERS, NoisyPolicy, RandomPolicy, _wrap, mak
 POLICY_FORMAT = "egoseek-policy/1"
 GOAL_POLICY_FORMAT = "egoseek-goal-policy/1"  # goal_policy.py: the learned searcher
 DEFAULT_POLICY = Path(__file__).parent / "policies" / "default.pt"
+SEARCH_POLICY = Path(__file__).parent / "policies" / "search.pt"  # the learned searcher (search.md)
 BASELINES = ("random", "noisy", *TEACHERS)
 
 
@@ -306,7 +307,8 @@ def no_default_message() -> str:
 
 
 def load_policy(name: str | Path, device: str = "cpu", seed: int | None = None):
-    """``default``, a path to a ``policy.pt``, or a baseline: ``random``, ``noisy``, ``frontier``
+    """``default``, ``search`` (the shipped learned searcher, goal_policy.py), a path to a
+    ``policy.pt``, or a baseline: ``random``, ``noisy``, ``frontier``
     (``frontier-simple``: no head scan while walking, no side-steps), ``planner`` (the CPU
     recipe's teacher, planner_teacher.py; ``planner-forward``: it without side-steps).
 
@@ -324,11 +326,16 @@ def load_policy(name: str | Path, device: str = "cpu", seed: int | None = None):
         if not DEFAULT_POLICY.is_file():
             raise PolicyError(no_default_message())
         return LearnedPolicy.load(DEFAULT_POLICY, device=device)
+    if name == "search":
+        if not SEARCH_POLICY.is_file():
+            raise PolicyError(f"no shipped learned searcher at {SEARCH_POLICY}: train one with "
+                              "`egoseek train --recipe search --out runs/search`")  # fmt: skip
+        return LearnedPolicy.load(SEARCH_POLICY, device=device)
     path = Path(name)
     if not path.exists():
         raise PolicyError(
-            f"unknown policy {name!r}: use default, random, noisy, frontier, planner or a path to "
-            "a policy.pt"
+            f"unknown policy {name!r}: use default, search, random, noisy, frontier, planner or a "
+            "path to a policy.pt"
         )
     if path.is_dir():
         path = path / "policy.pt"

@@ -32,6 +32,14 @@ from egoseek.sim import SearchEnv
 from egoseek.sim.body_sense import BodySense
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # bit-for-bit comparisons and a fair share of the CI machine
+    yield
+    torch.set_num_threads(threads)
+
+
 def untrained(seed: int = 0) -> GoalMapPolicy:
     torch.manual_seed(seed)
     recipe = SearchRecipe()
@@ -159,3 +167,18 @@ def test_egoseek_train_recipe_search_from_the_command_line(tmp_path):
     assert bad.returncode == 2 and "--recipe search takes --rounds" in bad.stderr
     bad = subprocess.run(cmd + ["--homes", "0"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--homes must be positive" in bad.stderr
+
+
+def test_the_shipped_searcher_loads_and_searches_from_its_body_sense():
+    policy = load_policy("search")
+    assert isinstance(policy, GoalMapPolicy) and policy.meta["recipe"] == "search"
+    payload = torch.load(policy.source, weights_only=True)  # tensors and plain values only
+    assert payload["format"] == "egoseek-goal-policy/1"
+    env = SearchEnv(scene=[1000], head_height=1.65, randomize_height=False, height_noise=0.0,
+                    seed=0, max_steps=5, odometry_noise=(0.02, 0.02))  # fmt: skip
+    obs, info = env.reset(seed=2)
+    policy.reset(info)
+    for _ in range(5):
+        action = policy.act(obs, info={"body": info["body"]})  # the body's noisy odometry only
+        obs, *_, info = env.step(action)
+    assert policy.last_choice is not None and policy.disc[policy.last_choice["gaze"]]
