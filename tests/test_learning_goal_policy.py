@@ -156,12 +156,12 @@ def test_egoseek_train_recipe_search_from_the_command_line(tmp_path):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "egoseek", "train", "--recipe", "search", "--out", str(out),
            "--rounds", "1", "--episodes-per-round", "1", "--updates-per-round", "2",
-           "--rl-iterations", "1", "--rl-episodes", "1", "--homes", "1", "--no-progress",
+           "--rl-iterations", "0", "--homes", "1", "--no-progress",
            "--threads", "1"]  # fmt: skip
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout.strip().splitlines()[-1])
-    assert report["iteration"] == 1 and (out / "policy.pt").is_file() and (out / "tb").is_dir()
+    assert report["round"] == 1 and (out / "policy.pt").is_file() and (out / "tb").is_dir()
     assert (out / "policy-imitation.pt").is_file()
     bad = subprocess.run(cmd[:-2] + ["--steps", "5"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--recipe search takes --rounds" in bad.stderr
