@@ -13,6 +13,7 @@ TRAIN_EXAMPLES = """examples:
   egoseek train --recipe paper --steps 750000 --out runs/paper --device cuda   # Table 2 exactly
   egoseek train --recipe cpu --no-head --out runs/cpu-nohead     # the head-locked ablation
   egoseek train --recipe search --out runs/search                # the learned searcher: DAgger, then PPO
+  egoseek train --recipe search --no-head --out runs/search-nohead   # its head locked at -0.35 rad
   tensorboard --logdir runs/                                     # the scalars
 
 Writes OUT/checkpoint.pt (resumable), OUT/policy.pt (the policy: pass it to --policy), OUT/tb/
@@ -173,14 +174,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+NO_HEAD_TILT = -0.35
+"""``--recipe search --no-head``: the locked head's tilt (rad)."""
+
+
 def _train_search(args: argparse.Namespace) -> int:
     import dataclasses
 
     from .goal_train import SearchRecipe, train_search
 
-    if args.no_head or args.steps is not None or args.device != "cpu":
+    if args.steps is not None or args.device != "cpu":
         raise CliError("--recipe search takes --rounds, --episodes-per-round, --updates-per-round, "
-                       "--rl-iterations, --rl-episodes and --homes (not --steps, --no-head or "
+                       "--rl-iterations, --rl-episodes, --homes and --no-head (not --steps or "
                        "--device)")  # fmt: skip
     names = ("rounds", "episodes_per_round", "updates_per_round", "rl_iterations", "rl_episodes",
              "train_homes")  # fmt: skip
@@ -189,6 +194,8 @@ def _train_search(args: argparse.Namespace) -> int:
         if value < (0 if key == "rl_iterations" else 1):
             flag = "--homes" if key == "train_homes" else f"--{key.replace('_', '-')}"
             raise CliError(f"{flag} must be positive, got {value}")
+    if args.no_head:  # locked at the tilt the searcher walks with, not level (SearchRecipe)
+        changes["locked_tilt"] = NO_HEAD_TILT
     recipe = dataclasses.replace(SearchRecipe(), **changes)
     summary = train_search(recipe, args.out, seed=args.seed, resume=args.resume,
                            progress_bar=not args.no_progress)  # fmt: skip

@@ -112,11 +112,16 @@ def eval_env(policy, *, head_height: float, placement: str, split: str = "train"
         scenes = list(range(HELD_OUT_SEED0, HELD_OUT_SEED0 + homes))
     else:
         raise ValueError(f"split must be 'train' or 'held-out', got {split!r}")
+    from egoseek.sim import AgentConfig
+
     head_enabled = bool(getattr(policy, "head_enabled", True))
+    locked = tuple(getattr(policy, "locked_head", (0.0, 0.0)))  # where a head-locked policy looks
+    agent = AgentConfig(head_enabled=head_enabled, locked_head=locked)
     return SearchEnv(scene=scenes, head_height=head_height, placement=placement,
                      image_size=int(getattr(policy, "image_size", 84)), history=5,
                      randomize_height=False, height_noise=0.0, head_enabled=head_enabled,
-                     seed=seed, scene_cache=homes, odometry_noise=odometry_noise)  # fmt: skip
+                     seed=seed, scene_cache=homes, odometry_noise=odometry_noise,
+                     agent_config=agent)  # fmt: skip
 
 
 def evaluate(policy, *, episodes: int = 100, head_height: float = 1.65,

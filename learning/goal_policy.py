@@ -232,6 +232,7 @@ class GoalMapPolicy:
         self.meta = {k: v for k, v in payload.items() if k not in ("net", "config")}
         self.source = source
         self.head_enabled = bool(payload.get("head_enabled", True))
+        self.locked_head = tuple(float(a) for a in payload.get("locked_head", (0.0, 0.0)))  # head off
         self.device = torch.device(device)
         self.net = build_net(self.config).to(self.device).eval()
         self.net.load_state_dict(payload["net"])

@@ -56,6 +56,10 @@ class SearchRecipe:
     height_noise: float = 0.0
     """Per-step camera height noise (m). The map takes the camera at its nominal height, so
     noise here puts the floor among the obstacles; evaluation has none."""
+    locked_tilt: float | None = None
+    """None: the head moves. A tilt (rad): the head is locked at it, pan 0 (section 6.2's
+    ablation, made fair: at -0.35 a 1.65 m camera still sees table tops ahead; level it does
+    not)."""
     placement: str = "everywhere"
     """Where targets are placed (section 6.1's training placement: cabinets included)."""
     odometry_noise: tuple[tuple[float, float], ...] = ((0.0, 0.0), (0.02, 0.02), (0.03, 0.03))
@@ -129,9 +133,13 @@ def teacher_cells(policy: GoalMapPolicy, true_state: np.ndarray, target: np.ndar
 
 
 def make_search_env(recipe: SearchRecipe, seed: int):
-    from egoseek.sim import SearchEnv
+    from egoseek.sim import AgentConfig, SearchEnv
 
-    return SearchEnv(scene=list(range(recipe.train_homes)), scene_cache=recipe.train_homes,
+    head = {}
+    if recipe.locked_tilt is not None:
+        head = {"head_enabled": False,
+                "agent_config": AgentConfig(head_enabled=False, locked_head=(recipe.locked_tilt, 0.0))}  # fmt: skip
+    return SearchEnv(**head, scene=list(range(recipe.train_homes)), scene_cache=recipe.train_homes,
                      image_size=84, history=5, placement=recipe.placement, randomize_height=True,
                      height_range=recipe.height_range, height_noise=recipe.height_noise, seed=seed, max_steps=recipe.max_steps)  # fmt: skip
 
@@ -217,7 +225,8 @@ def policy_payload(net, recipe: SearchRecipe, *, rounds: int, seed: int, wall_s:
         "recipe": "search",
         "rounds": int(rounds),
         "seed": int(seed),
-        "head_enabled": True,
+        "head_enabled": recipe.locked_tilt is None,
+        "locked_head": [float(recipe.locked_tilt or 0.0), 0.0],
         "wall_s": float(wall_s),
     }
 

@@ -182,3 +182,21 @@ def test_the_shipped_searcher_loads_and_searches_from_its_body_sense():
         action = policy.act(obs, info={"body": info["body"]})  # the body's noisy odometry only
         obs, *_, info = env.step(action)
     assert policy.last_choice is not None and policy.disc[policy.last_choice["gaze"]]
+
+
+def test_a_head_locked_searcher_is_evaluated_with_its_head_where_it_was_trained():
+    from egoseek.learning.evaluate import eval_env
+
+    recipe = SearchRecipe(locked_tilt=-0.35)
+    torch.manual_seed(0)
+    policy = GoalMapPolicy(policy_payload(build_net(recipe.net), recipe, rounds=0, seed=0,
+                                          wall_s=0.0))  # fmt: skip
+    assert not policy.head_enabled and policy.locked_head == (-0.35, 0.0)
+    env = eval_env(policy, head_height=1.65, placement="no-cabinets", split="held-out", homes=1)
+    obs, info = env.reset(seed=1)
+    np.testing.assert_allclose(obs["head"], [-0.35, 0.0], atol=1e-6)  # not level: sees tables
+    policy.reset(info)
+    action = policy.act(obs, info=info)
+    assert np.all(action[3:] == 0.0)
+    obs, *_ = env.step(np.ones(5, np.float32))  # head actions are ignored by the locked body
+    np.testing.assert_allclose(obs["head"], [-0.35, 0.0], atol=1e-6)
