@@ -20,6 +20,8 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from egoseek.sim.agent import BODY_RADIUS
+
 ACTION_DIM = 5
 MAX_STEP = np.array([0.2, 0.1, 0.5, 0.25, 0.25])  # sim.agent.AgentConfig.max_step defaults
 TILT_LIMITS = (-1.0, 0.6)
@@ -148,7 +150,7 @@ class FrontierConfig:
     """Occupancy grid cell size."""
     extent: float = 30.0
     """Side of the square map, centred on the start."""
-    body_radius: float = 0.25
+    body_radius: float = BODY_RADIUS
     """The agent's cylinder radius (sim.agent.AgentConfig.radius)."""
     inflate: float = 0.1
     """Extra clearance kept from mapped obstacles when planning."""

@@ -25,6 +25,8 @@ import math
 import numpy as np
 from scipy import ndimage
 
+from egoseek.sim.agent import BODY_RADIUS
+
 from .baselines import (
     MAX_STEP,
     FrontierConfig,
@@ -74,7 +76,7 @@ class EgoMemory:
     (the abstract agent's 0.25 m; a policy driving a wider body sets its own)."""
 
     def __init__(self, size: int = 48, cell: float = 0.2, extent: float = 30.0,
-                 planner: bool = False, body_radius: float = 0.25):  # fmt: skip
+                 planner: bool = False, body_radius: float = BODY_RADIUS):  # fmt: skip
         self.size, self.cell, self.planner = int(size), float(cell), bool(planner)
         self.grid_cfg = FrontierConfig(cell=cell, extent=extent)
         self.plan_cfg = FrontierConfig(cell=PLAN_CELL, extent=extent)
@@ -243,7 +245,7 @@ class EgoMemory:
 
 
 def shortest_path(grid: np.ndarray, visited: np.ndarray, start: tuple[int, int],
-                  target: tuple[int, int] | None, cell: float, body_radius: float = 0.25,
+                  target: tuple[int, int] | None, cell: float, body_radius: float = BODY_RADIUS,
                   margin: float = 0.1, reach: float = 0.45,
                   previous: tuple[int, int] | None = None, keep: float = 1.0) -> np.ndarray:  # fmt: skip
     """Cells ``[N, 2]`` (row, col) from ``start`` to the goal over an ``OccupancyMap.grid()``

@@ -21,6 +21,8 @@ import math
 
 import numpy as np
 
+from egoseek.sim.agent import BODY_RADIUS
+
 from .baselines import (
     MAX_STEP,
     FrontierConfig,
@@ -71,7 +73,7 @@ class SearchMap:
     """The coarse map the network sees and the fine grid the executor walks on (module doc)."""
 
     def __init__(self, size: int = 64, cell: float = 0.3, extent: float = 30.0,
-                 body_radius: float = 0.25, scan_match: MatchConfig | None = DEFAULT_MATCH):  # fmt: skip
+                 body_radius: float = BODY_RADIUS, scan_match: MatchConfig | None = DEFAULT_MATCH):  # fmt: skip
         self.size, self.cell, self.extent = int(size), float(cell), float(extent)
         self.body_radius = float(body_radius)
         self.match_config = scan_match  # None: integrate at the odometry's pose

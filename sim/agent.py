@@ -40,6 +40,11 @@ class Clearance(Protocol):
     def clearance(self, xy: np.ndarray) -> np.ndarray: ...
 
 
+BODY_RADIUS = 0.25
+"""The abstract agent's radius (m, ``AgentConfig.radius``); searchers' maps keep this clearance
+unless told the body they drive is wider."""
+
+
 @dataclass(frozen=True)
 class AgentConfig:
     """The abstract agent's body, limits and controller (one abstract step is 0.15 s).
@@ -48,7 +53,7 @@ class AgentConfig:
     searching a home on foot: the numbers per step are the per-second figures times 0.15 s.
     """
 
-    radius: float = 0.25
+    radius: float = BODY_RADIUS
     """Body cylinder radius (m): half an adult's shoulder width (about 0.45 m) plus a little."""
 
     max_step: tuple[float, float, float, float, float] = (0.2, 0.1, 0.5, 0.25, 0.25)
