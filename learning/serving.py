@@ -41,6 +41,7 @@ class PolicyServer:
         self.episode: int | None = None
         self.head: tuple[float, float] | None = None  # (tilt, pan) from head/state
         self.body: BodyPose | None = None  # the latest body/pose: the body's odometry
+        self.pending: DepthImage | None = None  # a frame waiting for its body/pose
         self.camera_height = float(camera_height)
         BodySense(odometry=np.zeros(3), camera_height=self.camera_height)  # checks the height
         self.needs_state = bool(getattr(policy, "needs_state", False))
@@ -95,12 +96,17 @@ class PolicyServer:
         if not msg.stale and np.isfinite([msg.tilt, msg.pan]).all():
             self.head = (float(msg.tilt), float(msg.pan))
 
-    def on_body(self, msg: BodyPose) -> None:
-        """``body/pose``: the body's executed motion (odometry) for the next frames."""
+    def on_body(self, msg: BodyPose) -> list[Action]:
+        """``body/pose``: the body's executed motion (odometry) for the next frames; the action
+        for a frame that was waiting for this pose, if one was."""
         values = [msg.x, msg.y, msg.yaw, msg.height]
         if not np.isfinite(values).all() or not 0.0 < msg.height < 3.0:
             raise ValueError(f"BodyPose must be finite with a height of 0-3 m, got {values}")
         self.body = msg
+        if self.pending is not None and not self._pose_behind(self.pending):
+            frame, self.pending = self.pending, None
+            return [self._act_on_frame(frame)]
+        return []
 
     def odometry(self, msg: DepthImage) -> np.ndarray:
         """The state ``[x, y, yaw, height, tilt, pan]`` frame ``msg`` was seen from, by the
@@ -112,15 +118,37 @@ class PolicyServer:
             pose = [0.0, 0.0, 0.0, self.camera_height]
         return np.array([*pose, msg.tilt, msg.pan], np.float64)
 
-    def on_depth(self, msg: DepthImage) -> Action:
-        """``camera/depth`` -> the action for the observation that frame completes."""
-        from egoseek.sim.mask_features import mask_features
+    def _pose_behind(self, frame: DepthImage) -> bool:
+        """The body publishes its poses and this frame's (its episode and step) has not come
+        yet: the frame and its pose travel on two sockets, and either may arrive first."""
+        body = self.body
+        if not self.needs_state or body is None:
+            return False  # a body that never moved (a fixed rig): nothing to wait for
+        return (body.episode, body.step) < (frame.episode, frame.step)
 
+    def on_depth(self, msg: DepthImage) -> list[Action]:
+        """``camera/depth`` -> the actions for the observations that are complete: this
+        frame's, unless it waits for its ``body/pose`` (then it comes from ``on_body``), after
+        a frame that waited in vain (acted on with the pose known)."""
         depth = np.asarray(msg.depth, np.float32)
         if depth.ndim != 2 or depth.shape[0] != depth.shape[1]:
             raise ValueError(f"DepthImage.depth must be square [S, S], got {depth.shape}")
         if np.asarray(msg.mask).shape != depth.shape:
             raise ValueError(f"DepthImage.mask {np.asarray(msg.mask).shape} != depth {depth.shape}")
+        actions = []
+        if self.pending is not None:  # its pose never came: act with what is known
+            frame, self.pending = self.pending, None
+            actions.append(self._act_on_frame(frame))
+        if self._pose_behind(msg):
+            self.pending = msg
+        else:
+            actions.append(self._act_on_frame(msg))
+        return actions
+
+    def _act_on_frame(self, msg: DepthImage) -> Action:
+        from egoseek.sim.mask_features import mask_features
+
+        depth = np.asarray(msg.depth, np.float32)
         if (
             self.frames is None
             or msg.episode != self.episode

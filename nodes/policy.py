@@ -45,7 +45,8 @@ def main() -> None:
 
         def on_depth(msg: DepthImage) -> None:
             try:
-                actions.publish(server.on_depth(msg))
+                for action in server.on_depth(msg):
+                    actions.publish(action)
             except ValueError as exc:
                 node.log.warning("dropped a camera/depth frame: %s", exc)
 
@@ -54,7 +55,8 @@ def main() -> None:
 
         def on_body(msg: BodyPose) -> None:
             try:
-                server.on_body(msg)
+                for action in server.on_body(msg):  # a frame that waited for this pose
+                    actions.publish(action)
             except ValueError as exc:
                 node.log.warning("dropped a body/pose: %s", exc)
 

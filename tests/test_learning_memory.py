@@ -545,6 +545,32 @@ def test_streaming_odometry_comes_from_body_pose_never_the_camera_pose(tmp_path)
         server.on_body(BodyPose(0.0, float("nan"), 0.0, 0.0))
 
 
+def test_a_streamed_frame_that_arrives_before_its_pose_waits_for_it(tmp_path):
+    policy = memory_policy(tmp_path)
+    env = make_env(policy.config, seed=0)
+    obs, info = env.reset(seed=6)
+    state = info["state"]
+    depth = obs["depth"][0]
+    mask = np.zeros(depth.shape, np.uint8)
+    frame = DepthImage(stamp=0.0, depth=depth, mask=mask, tilt=float(state[4]),
+                       pan=float(state[5]), episode=3, step=2)  # fmt: skip
+    before = BodyPose(0.0, state[0] - 0.2, state[1], state[2], state[3], episode=3, step=1)
+    its_pose = BodyPose(0.0, *state[:4], episode=3, step=2)
+    in_order = PolicyServer(policy.fork())
+    in_order.on_body(before)
+    assert in_order.on_body(its_pose) == []
+    [expected] = in_order.on_depth(frame)
+    late_pose = PolicyServer(policy.fork())
+    late_pose.on_body(before)
+    assert late_pose.on_depth(frame) == []  # its pose is on its way: wait
+    [action] = late_pose.on_body(its_pose)
+    np.testing.assert_array_equal(action.values, expected.values)
+    assert action.step == 2
+    # a frame whose pose never comes is acted on when the next frame arrives
+    assert late_pose.on_depth(dataclasses.replace(frame, step=3)) == []
+    assert len(late_pose.on_depth(dataclasses.replace(frame, step=4))) == 1
+
+
 def test_bench_train_reports_both_recipes_in_one_run():
     import json
     import subprocess
