@@ -43,7 +43,7 @@ An unknown name is refused with the list of the policy's own.
 policy builds its map with: XY metres on the forward and left components, YAW radians
 (the issue's protocol: 0.02,0.02). The scenarios are the same with or without it.
 Policies: default (shipped: the cloned planner), search (shipped: the learned searcher,
-learning/policies/search.md), a policy.pt path (or a run folder), random, noisy (random until the
+learning/policies/search.md; search-nohead: its head locked at -0.35 rad), a policy.pt path (or a run folder), random, noisy (random until the
 target is seen, then the default policy; noisy:PATH for another), frontier (map + frontiers +
 gaze sweeps, using odometry)."""
 

@@ -307,7 +307,8 @@ def no_default_message() -> str:
 
 
 def load_policy(name: str | Path, device: str = "cpu", seed: int | None = None):
-    """``default``, ``search`` (the shipped learned searcher, goal_policy.py), a path to a
+    """``default``, ``search`` (the shipped learned searcher, goal_policy.py; ``search-nohead``:
+    its head-locked ablation), a path to a
     ``policy.pt``, or a baseline: ``random``, ``noisy``, ``frontier``
     (``frontier-simple``: no head scan while walking, no side-steps), ``planner`` (the CPU
     recipe's teacher, planner_teacher.py; ``planner-forward``: it without side-steps).
@@ -326,11 +327,12 @@ def load_policy(name: str | Path, device: str = "cpu", seed: int | None = None):
         if not DEFAULT_POLICY.is_file():
             raise PolicyError(no_default_message())
         return LearnedPolicy.load(DEFAULT_POLICY, device=device)
-    if name == "search":
-        if not SEARCH_POLICY.is_file():
-            raise PolicyError(f"no shipped learned searcher at {SEARCH_POLICY}: train one with "
+    if name in ("search", "search-nohead"):
+        path = SEARCH_POLICY.with_name(name + ".pt")
+        if not path.is_file():
+            raise PolicyError(f"no shipped learned searcher at {path}: train one with "
                               "`egoseek train --recipe search --out runs/search`")  # fmt: skip
-        return LearnedPolicy.load(SEARCH_POLICY, device=device)
+        return LearnedPolicy.load(path, device=device)
     path = Path(name)
     if not path.exists():
         raise PolicyError(

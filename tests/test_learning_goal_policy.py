@@ -182,6 +182,8 @@ def test_the_shipped_searcher_loads_and_searches_from_its_body_sense():
         action = policy.act(obs, info={"body": info["body"]})  # the body's noisy odometry only
         obs, *_, info = env.step(action)
     assert policy.last_choice is not None and policy.disc[policy.last_choice["gaze"]]
+    ablation = load_policy("search-nohead")  # its head-locked twin (the section 6.2 row)
+    assert not ablation.head_enabled and ablation.locked_head == (-0.35, 0.0)
 
 
 def test_a_head_locked_searcher_is_evaluated_with_its_head_where_it_was_trained():
