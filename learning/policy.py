@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .baselines import MAX_STEP, TEACHERS, NoisyPolicy, RandomPolicy, _wrap, make_teacher
+from .checkpoint import UnsafeCheckpointError, load_checkpoint
 
 POLICY_FORMAT = "egoseek-policy/1"
 GOAL_POLICY_FORMAT = "egoseek-goal-policy/1"  # goal_policy.py: the learned searcher
@@ -123,13 +124,13 @@ class LearnedPolicy:
 
     @classmethod
     def load(cls, path: str | Path, device: str = "cpu") -> LearnedPolicy:
-        import torch
-
         path = Path(path)
         if not path.is_file():
             raise PolicyError(f"policy file {path} does not exist")
         try:
-            payload = torch.load(path, map_location=device, weights_only=False)
+            payload = load_checkpoint(path, map_location=device)
+        except UnsafeCheckpointError as exc:
+            raise PolicyError(str(exc)) from None
         except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same advice
             raise PolicyError(
                 f"{path} is not a torch file ({exc}); pass a policy.pt from `egoseek train`"

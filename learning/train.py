@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .checkpoint import load_checkpoint
 from .memory import vector_width
 from .policy import network_obs, policy_payload, preprocess_depth
 from .replay import FrameReplay, concat_batches
@@ -127,9 +128,7 @@ class Trainer:
     def load(self) -> None:
         import torch
 
-        state = torch.load(
-            self.out / CHECKPOINT, map_location=self.agent.device, weights_only=False
-        )
+        state = load_checkpoint(self.out / CHECKPOINT, map_location=self.agent.device)
         saved = {k: v for k, v in state["config"].items() if k != "total_steps"}
         if saved != {k: v for k, v in self.cfg.to_dict().items() if k != "total_steps"}:
             raise ValueError(
