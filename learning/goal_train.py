@@ -240,15 +240,16 @@ def _save(out: Path, name: str, payload) -> None:
 
 
 def _load_checkpoint(out: Path, recipe: SearchRecipe) -> dict:
-    import torch
-
+    from .checkpoint import UnsafeCheckpointError, load_checkpoint
     from .policy import PolicyError
 
     path = out / CHECKPOINT
     if not path.is_file():
         raise FileNotFoundError(f"--resume: no {path}; start without --resume")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
+        state = load_checkpoint(path, map_location="cpu")
+    except UnsafeCheckpointError as exc:
+        raise PolicyError(str(exc)) from None
     except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same advice
         raise PolicyError(f"{path} is not a search-recipe checkpoint ({str(exc).splitlines()[0]})") from None
     found = state.get("format") if isinstance(state, dict) else type(state).__name__
