@@ -150,29 +150,19 @@ class EgoMemory:
 
     def _locate(self, depth: np.ndarray, mask: np.ndarray, state: np.ndarray) -> None:
         """Update the target's estimate from a frame whose mask shows it."""
-        located = locate_target(depth, mask, state)
-        if located is not None:
-            if math.hypot(*(located[:2] - state[:2])) < IMPLAUSIBLY_NEAR:
-                return
-            self.target[self.map.cells(located[:2])] = True
-            self.target_xyz, self.target_guessed = located, False
-        elif self.target_xyz is None or self.target_guessed:
-            self.target_xyz = locate_target(depth, mask, state, far=BEYOND_DEPTH_GUESS)
-            self.target_guessed = True
+        self.target_xyz, self.target_guessed, seen = sight_target(
+            depth, mask, state, self.target_xyz, self.target_guessed
+        )
+        if seen is not None:
+            self.target[self.map.cells(seen[:2])] = True
 
     def _blocked(self, state: np.ndarray, last_action: np.ndarray | None) -> bool:
         """The last move got less than half of the translation asked for; if so, mark the cell
         just beyond the body in the asked direction as an obstacle."""
-        if last_action is None or self.last_state is None:
+        direction = bumped(self.last_state, state, last_action)
+        if direction is None:
             return False
-        ask = np.clip(np.asarray(last_action, np.float64)[:2], -1, 1) * MAX_STEP[:2]
-        c, s = math.cos(self.last_state[2]), math.sin(self.last_state[2])
-        ask_world = np.array([c * ask[0] - s * ask[1], s * ask[0] + c * ask[1]])
-        asked = float(np.hypot(*ask_world))
-        moved = float(np.hypot(*(state[:2] - self.last_state[:2])))
-        if asked < 0.02 or moved > 0.5 * asked:
-            return False
-        ahead = state[:2] + ask_world / asked * (self.grid_cfg.body_radius + 0.5 * self.cell)
+        ahead = state[:2] + direction * (self.grid_cfg.body_radius + 0.5 * self.cell)
         for grid in self._grids():
             grid.obstacle_hits[grid.cells(ahead)] += 1
         return True
@@ -242,6 +232,38 @@ class EgoMemory:
         for bit, layer in enumerate(layers):
             packed |= (layer & inside).astype(np.uint8) << bit
         return packed
+
+
+def sight_target(depth: np.ndarray, mask: np.ndarray, state: np.ndarray,
+                 xyz: np.ndarray | None, guessed: bool) -> tuple[np.ndarray | None, bool, np.ndarray | None]:  # fmt: skip
+    """The target's estimate ``(xyz, guessed)`` after a frame whose mask shows it, seen from
+    ``state``, and the point located in it (None: no depth under the mask, or implausibly near).
+    With no depth under the mask, a first (or only guessed) estimate is the point
+    ``BEYOND_DEPTH_GUESS`` along the mask's ray."""
+    located = locate_target(depth, mask, state)
+    if located is not None:
+        if math.hypot(*(located[:2] - state[:2])) < IMPLAUSIBLY_NEAR:
+            return xyz, guessed, None
+        return located, False, located
+    if xyz is None or guessed:
+        return locate_target(depth, mask, state, far=BEYOND_DEPTH_GUESS), True, None
+    return xyz, guessed, None
+
+
+def bumped(last_state: np.ndarray | None, state: np.ndarray,
+           last_action: np.ndarray | None) -> np.ndarray | None:  # fmt: skip
+    """The unit world direction of the last move asked, when it got less than half of its
+    translation (a bumper); None otherwise."""
+    if last_action is None or last_state is None:
+        return None
+    ask = np.clip(np.asarray(last_action, np.float64)[:2], -1, 1) * MAX_STEP[:2]
+    c, s = math.cos(last_state[2]), math.sin(last_state[2])
+    ask_world = np.array([c * ask[0] - s * ask[1], s * ask[0] + c * ask[1]])
+    asked = float(np.hypot(*ask_world))
+    moved = float(np.hypot(*(state[:2] - last_state[:2])))
+    if asked < 0.02 or moved > 0.5 * asked:
+        return None
+    return ask_world / asked
 
 
 def shortest_path(grid: np.ndarray, visited: np.ndarray, start: tuple[int, int],

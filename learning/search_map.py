@@ -22,16 +22,15 @@ import math
 import numpy as np
 
 from egoseek.sim.agent import BODY_RADIUS
+from egoseek.sim.body_sense import relative_pose
 
 from .baselines import (
-    MAX_STEP,
     FrontierConfig,
     OccupancyMap,
     depth_points,
-    locate_target,
     target_visible,
 )
-from .memory import BEYOND_DEPTH_GUESS, IMPLAUSIBLY_NEAR, PLAN_CELL
+from .memory import PLAN_CELL, bumped, sight_target
 from .scan_match import MatchConfig, likelihood_field, match
 
 LAYERS = ("free", "obstacle", "height", "visited", "target", "goal")
@@ -62,8 +61,6 @@ def invert(a: np.ndarray) -> np.ndarray:
 
 def rebase(origin: np.ndarray, state: np.ndarray) -> np.ndarray:
     """``state`` ``[x, y, yaw, ...]`` in the frame of the pose ``origin`` ``[x, y, yaw]``."""
-    from egoseek.sim.body_sense import relative_pose
-
     out = np.array(state, np.float64)
     out[:3] = relative_pose(origin, out[:3])
     return out
@@ -177,29 +174,18 @@ class SearchMap:
         return np.r_[pose, state[3:]]
 
     def _locate(self, depth: np.ndarray, mask: np.ndarray, state: np.ndarray) -> None:
-        located = locate_target(depth, mask, state)
-        if located is not None:
-            if math.hypot(*(located[:2] - state[:2])) < IMPLAUSIBLY_NEAR:
-                return
-            self.sightings[self.coarse.cells(located[:2])] = True
-            self.target_xyz, self.target_guessed = located, False
-        elif self.target_xyz is None or self.target_guessed:
-            self.target_xyz = locate_target(depth, mask, state, far=BEYOND_DEPTH_GUESS)
-            self.target_guessed = True
+        self.target_xyz, self.target_guessed, seen = sight_target(
+            depth, mask, state, self.target_xyz, self.target_guessed
+        )
+        if seen is not None:
+            self.sightings[self.coarse.cells(seen[:2])] = True
 
     def _blocked(self, state: np.ndarray, last_action: np.ndarray | None) -> bool:
         """The last move got less than half the translation asked for: a bumper; what lies just
         beyond the body in the asked direction becomes an obstacle."""
-        if last_action is None or self.last_state is None:
+        unit = bumped(self.last_state, state, last_action)
+        if unit is None:
             return False
-        ask = np.clip(np.asarray(last_action, np.float64)[:2], -1, 1) * MAX_STEP[:2]
-        c, s = math.cos(self.last_state[2]), math.sin(self.last_state[2])
-        ask_world = np.array([c * ask[0] - s * ask[1], s * ask[0] + c * ask[1]])
-        asked = float(np.hypot(*ask_world))
-        moved = float(np.hypot(*(state[:2] - self.last_state[:2])))
-        if asked < 0.02 or moved > 0.5 * asked:
-            return False
-        unit = ask_world / asked
         ahead = state[:2] + unit * (self.body_radius + 0.5 * self.cell)
         self.coarse.obstacle_hits[self.coarse.cells(ahead)] += 1
         # On the fine grid the bump is as wide as the body: whatever stopped it (a table edge
