@@ -99,6 +99,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     search.add_argument("--rl-iterations", type=int, help="PPO iterations after imitation (20; 0: none)")
     search.add_argument("--rl-episodes", type=int, help="episodes per PPO iteration (16)")
     search.add_argument("--homes", dest="train_homes", type=int, help="training homes 0..N-1 (50)")
+    search.add_argument("--teacher", choices=("exit", "target"),
+                        help="go labels: exit (default: where the way to the target enters unseen "
+                             "space on the student's own map) or target (the target's cell)")  # fmt: skip
     train.set_defaults(func=_guarded(cmd_train))
 
     ev = commands.add_parser("eval", help="evaluate a policy with the paper's protocol",
@@ -162,6 +165,12 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise CliError("--device cuda: torch sees no CUDA device here; use --device cpu")
     if args.recipe == "search":
         return _train_search(args)
+    search_only = ("rounds", "episodes_per_round", "updates_per_round", "rl_iterations",
+                   "rl_episodes", "train_homes", "teacher")  # fmt: skip
+    given = [k for k in search_only if getattr(args, k) is not None]
+    if given:
+        flags = ", ".join("--homes" if k == "train_homes" else f"--{k.replace('_', '-')}" for k in given)
+        raise CliError(f"{flags}: only --recipe search takes these (this is --recipe {args.recipe})")
     cfg = RECIPES[args.recipe]()
     if args.steps is not None:
         cfg = dataclasses.replace(cfg, total_steps=args.steps)
@@ -185,7 +194,7 @@ def _train_search(args: argparse.Namespace) -> int:
 
     if args.steps is not None or args.device != "cpu":
         raise CliError("--recipe search takes --rounds, --episodes-per-round, --updates-per-round, "
-                       "--rl-iterations, --rl-episodes, --homes and --no-head (not --steps or "
+                       "--rl-iterations, --rl-episodes, --homes, --teacher and --no-head (not --steps or "
                        "--device)")  # fmt: skip
     names = ("rounds", "episodes_per_round", "updates_per_round", "rl_iterations", "rl_episodes",
              "train_homes")  # fmt: skip
@@ -196,6 +205,8 @@ def _train_search(args: argparse.Namespace) -> int:
             raise CliError(f"{flag} must be positive, got {value}")
     if args.no_head:  # locked at the tilt the searcher walks with, not level (SearchRecipe)
         changes["locked_tilt"] = NO_HEAD_TILT
+    if args.teacher is not None:
+        changes["teacher"] = args.teacher
     recipe = dataclasses.replace(SearchRecipe(), **changes)
     summary = train_search(recipe, args.out, seed=args.seed, resume=args.resume,
                            progress_bar=not args.no_progress)  # fmt: skip

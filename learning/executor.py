@@ -49,10 +49,9 @@ class ExecutorConfig:
     """Side-step onto the way (False for a body that cannot: fetch)."""
 
 
-def way_to(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray) -> tuple[float, float, float] | None:
-    """``(forward, left, length)``: the unit body-frame direction of the point ``lookahead`` ahead
-    on the shortest way from map-frame ``state`` towards ``goal_xy`` over the fine grid, and the
-    way's length (m); None when nothing is seen yet.
+def way_path(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray) -> np.ndarray | None:
+    """Fine-grid cells ``[n, 2]`` of the shortest way from map-frame ``state`` towards
+    ``goal_xy``, body first; None when nothing is seen yet.
 
     The way is optimistic, as a person walking to a place not yet seen: unknown cells are
     passable (at twice the cost of seen floor) within ``WAY_MARGIN`` of the seen area and the goal;
@@ -90,13 +89,21 @@ def way_to(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray) -> tuple[flo
     while node >= 0:
         path.append(divmod(node, dist.shape[1]))
         node = int(pred[node])
-    path = np.array(path[::-1], int)
+    return np.array(path[::-1], int) + (r0, c0)
+
+
+def way_to(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray) -> tuple[float, float, float] | None:
+    """``(forward, left, length)``: the unit body-frame direction of the point ``lookahead`` ahead
+    on ``way_path`` from map-frame ``state`` towards ``goal_xy``, and the way's length (m); None
+    when nothing is seen yet."""
+    path = way_path(smap, state, goal_xy)
+    if path is None:
+        return None
     if len(path) == 1:
         return 0.0, 0.0, 0.0
-    path = path + (r0, c0)
     length = float(np.hypot(*np.diff(path, axis=0).T).sum()) * PLAN_CELL
     ahead = path[min(int(round(ExecutorConfig.lookahead / PLAN_CELL)), len(path) - 1)]
-    forward, left = smap.body_frame(state, fine.centre(*ahead))
+    forward, left = smap.body_frame(state, smap.fine.centre(*ahead))
     norm = max(math.hypot(forward, left), 1e-6)
     return forward / norm, left / norm, length
 

@@ -41,6 +41,10 @@ from .goal_policy import (
 CHECKPOINT, DATASET, POLICY = "checkpoint.pt", "dataset.npz", "policy.pt"
 IMITATION_POLICY = "policy-imitation.pt"  # the policy before RL: what RL added is measured on it
 SEARCH_CHECKPOINT_FORMAT = "egoseek-search-checkpoint/1"
+EXIT_DEPTH = 0.6
+"""Metres beyond the frontier an ``exit`` label lies (one choice cell)."""
+EXIT_MIN = 1.2
+"""Metres along the way an ``exit`` label lies at least."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +60,10 @@ class SearchRecipe:
     height_noise: float = 0.0
     """Per-step camera height noise (m). The map takes the camera at its nominal height, so
     noise here puts the floor among the obstacles; evaluation has none."""
+    teacher: str = "exit"
+    """The go label: ``exit``, where the optimistic way over the student's own map to the
+    target first enters unknown space (the target itself once the way is all seen, or the
+    student has sighted it); ``target``, the target's cell whatever the map shows."""
     locked_tilt: float | None = None
     """None: the head moves. A tilt (rad): the head is locked at it, pan 0 (section 6.2's
     ablation, made fair: at -0.35 a 1.65 m camera still sees table tops ahead; level it does
@@ -115,13 +123,53 @@ SMOKE = SearchRecipe(net=GoalNetConfig(channels=(4, 8, 16), vector_hidden=16), r
 """A recipe small enough for the tests (seconds)."""
 
 
-def teacher_cells(policy: GoalMapPolicy, true_state: np.ndarray, target: np.ndarray) -> tuple[int, int]:
-    """The privileged labels: flat indices of the go cell (the target's cell in the body's
-    window, clipped to it) and the look cell (the target's, or ``gaze_radius`` towards it)."""
-    cfg = policy.config
+def teacher_cells(policy: GoalMapPolicy, true_state: np.ndarray, target: np.ndarray,
+                  state: np.ndarray | None = None, teacher: str = "target") -> tuple[int, int]:  # fmt: skip
+    """The privileged labels: flat indices of the go cell and the look cell in the body's window.
+
+    ``target``: the go cell is the target's (clipped to the window), the look cell the target's
+    or ``gaze_radius`` towards it. ``exit`` (needs the student's map-frame ``state``): both aim
+    at ``exit_point`` instead, so a label never lies in space the student has not seen unless
+    the way to the target leads there: what it must learn is which unseen part of its map hides
+    the target, not where the target is."""
     dx, dy = target[0] - true_state[0], target[1] - true_state[1]
     c, s = math.cos(true_state[2]), math.sin(true_state[2])
     forward, left = c * dx + s * dy, -s * dx + c * dy
+    if teacher == "exit":
+        forward, left = exit_point(policy, state, forward, left)
+    return window_cells(policy, forward, left)
+
+
+def exit_point(policy: GoalMapPolicy, state: np.ndarray, forward: float, left: float) -> tuple[float, float]:
+    """(forward, left) of where the optimistic way from the student's map-frame ``state`` to the
+    target (``forward``, ``left`` from the body, truth) first enters unknown space; the target's
+    own when the way is all seen or the student's map has sighted the target."""
+    from .baselines import OccupancyMap
+    from .executor import way_path
+    from .memory import PLAN_CELL
+
+    smap = policy.smap
+    if smap.target_xyz is not None:
+        return forward, left
+    c, s = math.cos(state[2]), math.sin(state[2])
+    target_xy = np.array([state[0] + c * forward - s * left, state[1] + s * forward + c * left])
+    path = way_path(smap, state, target_xy)
+    if path is None:
+        return forward, left
+    unknown = np.flatnonzero(smap.fine.grid()[path[:, 0], path[:, 1]] == OccupancyMap.UNKNOWN)
+    if unknown.size == 0:
+        return forward, left
+    # A little into the unknown, and never at the body's feet (unseen space beside it, out of
+    # the camera's view, would make the label "stand still").
+    along = np.r_[0.0, np.cumsum(np.hypot(*np.diff(path, axis=0).T))] * PLAN_CELL
+    beyond = np.searchsorted(along, max(along[unknown[0]] + EXIT_DEPTH, EXIT_MIN))
+    return smap.body_frame(state, smap.fine.centre(*path[min(beyond, len(path) - 1)]))
+
+
+def window_cells(policy: GoalMapPolicy, forward: float, left: float) -> tuple[int, int]:
+    """The go cell of a point (forward, left) from the body (clipped to the window) and the look
+    cell (the point's, or ``gaze_radius`` towards it)."""
+    cfg = policy.config
     reach = (cfg.map_size // 2 - 1) * cfg.cell
     scale = min(1.0, reach / max(abs(forward), abs(left), 1e-9))
     goal = cell_index(cfg, forward * scale, left * scale)
@@ -162,7 +210,7 @@ def play_round(policy: GoalMapPolicy, env, recipe: SearchRecipe, seed: int, roun
         done = False
         while not done:
             state, inputs = policy.observe(obs, info)
-            goal, gaze = teacher_cells(policy, info["state"], info["target"])
+            goal, gaze = teacher_cells(policy, info["state"], info["target"], state, recipe.teacher)
             for key in ("map", "depth", "vector"):
                 steps[key].append(inputs[key])
             steps["goal"].append(goal)

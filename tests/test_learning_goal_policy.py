@@ -66,6 +66,37 @@ def test_teacher_labels_are_the_target_cell_in_the_body_frame():
     assert math.hypot(*(xy - state[:2])) == pytest.approx(math.hypot(forward[goal], left[goal]))
 
 
+def test_exit_labels_lie_where_the_way_to_the_target_enters_unseen_space():
+    """The default teacher's go label: on the student's own map, not at a target it cannot see."""
+    from egoseek.learning.baselines import OccupancyMap
+    from egoseek.learning.goal_train import EXIT_MIN
+
+    policy = untrained()
+    cfg = policy.config
+    forward, left = (a.ravel() for a in cell_centres(cfg))
+    env = SearchEnv(scene=[3], head_height=1.65, randomize_height=False, height_noise=0.0, seed=1)
+    obs, info = env.reset(seed=4)
+    policy.reset(info)
+    state, _ = policy.observe(obs, info)
+    behind = info["state"][:2] - 8.0 * np.array([math.cos(info["state"][2]), math.sin(info["state"][2])])
+    target = np.r_[behind, 0.5]  # 8 m behind the body, in space its first frame cannot see
+    old, _ = teacher_cells(policy, info["state"], target, state, teacher="target")
+    goal, gaze = teacher_cells(policy, info["state"], target, state, teacher="exit")
+    assert forward[old] < -7.0  # the target's own cell
+    distance = math.hypot(forward[goal], left[goal])
+    assert EXIT_MIN - cfg.out_cell <= distance < 7.0  # short of it: where the unseen begins
+    xy = cell_point(cfg, state, goal)
+    fine = policy.smap.fine
+    r, c = fine.cells(xy)
+    near = fine.grid()[max(r - 6, 0) : r + 7, max(c - 6, 0) : c + 7]
+    assert (near == OccupancyMap.UNKNOWN).any()  # at the frontier of what it saw
+    assert policy.disc[gaze]
+    # a target the student has sighted: its own cell again
+    policy.smap.target_xyz = target
+    goal, _ = teacher_cells(policy, info["state"], target, state, teacher="exit")
+    assert goal == old
+
+
 def test_the_policy_acts_from_its_body_sense_alone():
     policy = untrained()
     env = SearchEnv(scene=[3], head_height=1.65, randomize_height=False, height_noise=0.0, seed=1,
