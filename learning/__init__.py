@@ -11,7 +11,7 @@ from egoseek.lazy import lazy_exports
 _EXPORTS = {
     "load_policy": "policy",
     "LearnedPolicy": "policy",
-    "PolicyError": "policy",
+    "PolicyError": "checkpoint",
     "Config": "sac_curl",
     "SacCurl": "sac_curl",
     "paper": "sac_curl",

@@ -4,10 +4,10 @@
 - ``NoisyPolicy``: the paper's noisy search (section 6.2's comparison): a trained policy once the
   target is visible, uniform random actions before.
 - ``FrontierPolicy``: the classical searcher a robotics user would otherwise pick. It builds a
-  2-D occupancy map from the depth frames and its own odometry (``info["body"]``, what wheel or
-  visual odometry gives a robot; it never reads the scene or the target), drives to the nearest
-  frontier between seen floor and unknown space, sweeps its head across the room at each stop,
-  and walks to the target as soon as the mask shows it, keeping it centred in view.
+  2-D occupancy map (``mapping.py``) from the depth frames and its own odometry (``info["body"]``,
+  what wheel or visual odometry gives a robot; it never reads the scene or the target), drives to
+  the nearest frontier between seen floor and unknown space, sweeps its head across the room at
+  each stop, and walks to the target as soon as the mask shows it, keeping it centred in view.
 """
 
 from __future__ import annotations
@@ -17,19 +17,18 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
 
-from egoseek.sim.agent import BODY_RADIUS
+from egoseek.sim.agent import BODY_RADIUS, wrap_angle
 
-ACTION_DIM = 5
-MAX_STEP = np.array([0.2, 0.1, 0.5, 0.25, 0.25])  # sim.agent.AgentConfig.max_step defaults
-TILT_LIMITS = (-1.0, 0.6)
-PAN_LIMITS = (-1.4, 1.4)
-
-
-TEACHERS = ("frontier", "frontier-simple", "frontier-smooth", "planner", "planner-forward")
-"""The searchers ``make_teacher`` builds (each also a baseline of ``load_policy``)."""
+from .body import ACTION_DIM, MAX_STEP, PAN_LIMITS, TILT_LIMITS, sensed_state
+from .mapping import (
+    GridConfig,
+    OccupancyMap,
+    depth_points,
+    grid_distances,
+    locate_target,
+    target_visible,
+)
 
 
 def scan_pan(pan: float, direction: float, amplitude: float) -> tuple[float, float]:
@@ -40,11 +39,6 @@ def scan_pan(pan: float, direction: float, amplitude: float) -> tuple[float, flo
     if abs(goal) >= amplitude:
         return math.copysign(amplitude, goal), -direction
     return goal, direction
-
-
-def target_visible(obs: dict) -> bool:
-    """The mask features say the target is in view (sim/mask_features.py: block sum > 0)."""
-    return bool(np.asarray(obs["mask"])[4:].sum() > 0)
 
 
 class RandomPolicy:
@@ -88,57 +82,6 @@ class NoisyPolicy:
         return action
 
 
-_RAYS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-
-
-def _pixel_rays(size: int) -> tuple[np.ndarray, np.ndarray]:
-    """Camera-frame ray directions ``[S, S, 3]`` and their cosines ``[S, S]`` (cached)."""
-    from egoseek.sim.render import camera_rays
-
-    if size not in _RAYS:
-        dirs, cos = camera_rays(size, size, 90.0)
-        _RAYS[size] = (dirs.reshape(size, size, 3), cos.reshape(size, size))
-    return _RAYS[size]
-
-
-def depth_points(depth: np.ndarray, state: np.ndarray, stride: int = 3):
-    """Back-project every ``stride``-th pixel of one depth frame ``[S, S]`` (normalised, 5 m) from
-    the camera of ``state`` (``[x, y, yaw, height, tilt, pan]``): the camera position, the world
-    points ``[N, 3]``, and which pixels hit something within range."""
-    from egoseek.sim.render import camera_pose_from_state
-
-    dirs, cos = _pixel_rays(depth.shape[-1])
-    d = depth[::stride, ::stride].reshape(-1).astype(np.float64) * 5.0
-    ray = (
-        dirs[::stride, ::stride].reshape(-1, 3) * (d / cos[::stride, ::stride].reshape(-1))[:, None]
-    )
-    pose = camera_pose_from_state(state)
-    hit = depth[::stride, ::stride].reshape(-1) < 0.999
-    return pose[:3, 3], ray @ pose[:3, :3].T + pose[:3, 3], hit
-
-
-def locate_target(depth: np.ndarray, mask: np.ndarray, state: np.ndarray,
-                  far: float | None = None) -> np.ndarray | None:  # fmt: skip
-    """World position of the mask centroid (mask features ``[xc, yc, ...]``) from the depth
-    under it in the newest frame ``[S, S]``; when that depth is out of range, None, or with
-    ``far`` the point ``far`` metres (z-depth) along the centroid's ray."""
-    from egoseek.sim.render import camera_pose_from_state
-
-    size = depth.shape[-1]
-    col = int(np.clip((float(mask[0]) + 1) / 2 * size, 0, size - 1))
-    row = int(np.clip((1 - float(mask[1])) / 2 * size, 0, size - 1))
-    patch = depth[max(0, row - 1) : row + 2, max(0, col - 1) : col + 2]
-    d = float(patch.min()) * 5.0
-    if d >= 4.99:
-        if far is None:
-            return None
-        d = float(far)
-    dirs, cos = _pixel_rays(size)
-    ray = dirs[row, col] * d / cos[row, col]
-    pose = camera_pose_from_state(state)
-    return pose[:3, :3] @ ray + pose[:3, 3]
-
-
 # -- the frontier searcher -------------------------------------------------------------------
 
 
@@ -179,81 +122,10 @@ class FrontierConfig:
     within 0.8 rad of the waypoint: a teacher whose actions change smoothly with the state is
     easier to clone (an average of "walk" and "stop" walks into furniture)."""
 
-
-class OccupancyMap:
-    """A 2-D map of what the depth frames showed: unknown, free floor, obstacle."""
-
-    UNKNOWN, FREE, OBSTACLE = 0, 1, 2
-
-    def __init__(self, cfg: FrontierConfig, centre_xy: np.ndarray):
-        self.cfg = cfg
-        self.n = int(round(cfg.extent / cfg.cell))
-        self.origin = np.asarray(centre_xy, float) - cfg.extent / 2
-        self.free_hits = np.zeros((self.n, self.n), np.int32)
-        self.obstacle_hits = np.zeros((self.n, self.n), np.int32)
-
-    def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        ij = np.floor((np.asarray(xy) - self.origin) / self.cfg.cell).astype(int)
-        return np.clip(ij[..., 1], 0, self.n - 1), np.clip(ij[..., 0], 0, self.n - 1)
-
-    def centre(self, row: int, col: int) -> np.ndarray:
-        return self.origin + (np.array([col, row]) + 0.5) * self.cfg.cell
-
-    def integrate(self, camera_xyz: np.ndarray, points: np.ndarray, hit: np.ndarray) -> None:
-        """Mark the floor cells each ray crossed as free and its end point as an obstacle."""
-        lo, hi = self.cfg.obstacle_z
-        blocking = hit & (points[:, 2] > lo) & (points[:, 2] < hi)
-        # walk along each ray in 2-D up to its end, a little short of any obstacle
-        steps = np.linspace(0.0, 1.0, 24)[:-1]
-        ends = points[:, :2] - camera_xyz[:2]
-        length = np.linalg.norm(ends, axis=1, keepdims=True)
-        shortened = ends * np.clip((length - self.cfg.cell) / np.maximum(length, 1e-6), 0, 1)
-        along = camera_xyz[:2] + steps[None, :, None] * shortened[:, None, :]
-        # a cell's count only says whether it was hit (grid() tests > 0): a buffered += counts
-        # a cell hit by several rays once, and is much faster than np.add.at
-        r, c = self.cells(along.reshape(-1, 2))
-        self.free_hits[r, c] += 1
-        r, c = self.cells(points[blocking, :2])
-        self.obstacle_hits[r, c] += 1
-
-    def clear_footprint(self, xy: np.ndarray, radius: float) -> None:
-        """No obstacle within ``radius`` of where the body stands: it is there, so whatever was
-        mapped there (a blocked move marked in the wrong direction, a stray depth point) is not."""
-        r, c = self.cells(xy)
-        k = int(radius / self.cfg.cell)
-        rows, cols = np.ogrid[-k : k + 1, -k : k + 1]
-        disk = (rows**2 + cols**2) * self.cfg.cell**2 <= radius**2
-        r0, c0 = max(0, r - k), max(0, c - k)
-        window = self.obstacle_hits[r0 : r + k + 1, c0 : c + k + 1]
-        window[disk[r0 - (r - k) :, c0 - (c - k) :][: window.shape[0], : window.shape[1]]] = 0
-
-    def grid(self) -> np.ndarray:
-        grid = np.full((self.n, self.n), self.UNKNOWN, np.int8)
-        grid[self.free_hits > 0] = self.FREE
-        grid[self.obstacle_hits > 0] = self.OBSTACLE
-        return grid
-
-
-def grid_distances(cost: np.ndarray, start: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """Dijkstra over 8-connected cells from ``start``; ``cost`` per cell (inf = impassable), an
-    edge costs its length times the mean of its two cells. Distances (cells) and predecessors."""
-    n_rows, n_cols = cost.shape
-    index = np.arange(cost.size).reshape(cost.shape)
-    passable = np.isfinite(cost)
-    rows, cols, weights = [], [], []
-    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        r0, r1, c0, c1 = max(0, -dr), n_rows - max(0, dr), max(0, -dc), n_cols - max(0, dc)
-        here = (slice(r0, r1), slice(c0, c1))
-        there = (slice(r0 + dr, r1 + dr), slice(c0 + dc, c1 + dc))
-        both = passable[here] & passable[there]
-        rows.append(index[here][both])
-        cols.append(index[there][both])
-        weights.append(math.hypot(dr, dc) * 0.5 * (cost[here][both] + cost[there][both]))
-    r, c, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(weights)
-    graph = coo_matrix((w, (r, c)), shape=(cost.size, cost.size)).tocsr()
-    dist, pred = dijkstra(graph, directed=False, indices=start[0] * n_cols + start[1],
-                          return_predecessors=True)  # fmt: skip
-    return dist.reshape(cost.shape), pred
+    @property
+    def grid(self) -> GridConfig:
+        """The cells of the searcher's occupancy map."""
+        return GridConfig(self.cell, self.extent, self.obstacle_z, self.body_radius)
 
 
 class FrontierPolicy:
@@ -350,12 +222,10 @@ class FrontierPolicy:
     # -- acting ------------------------------------------------------------------------------
 
     def act(self, obs: dict, deterministic: bool = True, info: dict | None = None) -> np.ndarray:
-        from .policy import sensed_state
-
         _, state = sensed_state(obs, info, "the frontier searcher")
         if self.map is None:
             self.reset()
-            self.map = OccupancyMap(self.cfg, state[:2])
+            self.map = OccupancyMap(self.cfg.grid, state[:2])
         camera, points, hit = self._camera_points(np.asarray(obs["depth"][0]), state)
         self.map.integrate(camera, points, hit)
         self.map.clear_footprint(state[:2], 0.8 * self.cfg.body_radius)
@@ -415,7 +285,7 @@ class FrontierPolicy:
             move = self._next_waypoint(state) if self.path else target[:2]
         # aim the head at the target: pan relative to the body, tilt from the height difference
         bearing = math.atan2(offset[1], offset[0])
-        pan = _wrap(bearing - state[2])
+        pan = wrap_angle(bearing - state[2])
         tilt = math.atan2(target[2] - state[3], max(distance, 1e-3))
         return self._command(state, move=move, tilt=tilt, pan=pan, face=bearing)
 
@@ -442,12 +312,12 @@ class FrontierPolicy:
             c, s = math.cos(yaw), math.sin(yaw)
             forward, lateral = c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1]
             heading = math.atan2(offset[1], offset[0])
-            action[2] = _wrap(heading - yaw) / MAX_STEP[2]
+            action[2] = wrap_angle(heading - yaw) / MAX_STEP[2]
             if self.cfg.smooth:
-                error = _wrap(heading - yaw)
+                error = wrap_angle(heading - yaw)
                 speed = math.cos(error) ** 2 if abs(error) < math.pi / 2 else 0.0
                 action[0] = speed * math.hypot(forward, lateral) / MAX_STEP[0]
-            elif abs(_wrap(heading - yaw)) < 0.8:  # walk forward once roughly facing the goal
+            elif abs(wrap_angle(heading - yaw)) < 0.8:  # walk forward once roughly facing the goal
                 action[0] = forward / MAX_STEP[0]
             action[1] = lateral / MAX_STEP[1] if self.cfg.lateral else 0.0
             step = np.clip(action[:2], -1, 1) * MAX_STEP[:2]
@@ -455,7 +325,7 @@ class FrontierPolicy:
         else:
             self.last_move = np.zeros(2)
         if move is None and face is not None:
-            action[2] = _wrap(face - yaw) / MAX_STEP[2]
+            action[2] = wrap_angle(face - yaw) / MAX_STEP[2]
         elif move is None:
             action[2] = turn
         # the head's goal is absolute; the action is the change, relative to the body turning
@@ -464,27 +334,3 @@ class FrontierPolicy:
         action[3] = (float(np.clip(tilt, *TILT_LIMITS)) - state[4]) / MAX_STEP[3]
         action[4] = (pan_goal - state[5]) / MAX_STEP[4]
         return np.clip(action, -1.0, 1.0).astype(np.float32)
-
-
-def make_teacher(name: str, cfg=None):
-    """The searcher the CPU recipe imitates (``Config.teacher``); ``planner`` keeps the memory
-    of recipe ``cfg`` (default: ``cpu()``'s)."""
-    if name == "frontier":
-        return FrontierPolicy()
-    if name == "frontier-simple":
-        return FrontierPolicy(FrontierConfig(walk_pan=0.0, lateral=False))
-    if name == "frontier-smooth":  # the memory recipe's teacher: smooth, re-planned every step
-        return FrontierPolicy(
-            FrontierConfig(walk_pan=0.0, lateral=False, smooth=True, replan_every=1)
-        )
-    if name in ("planner", "planner-forward"):  # acts from the student's own memory
-        from .planner_teacher import PlannerTeacher, PlannerTeacherConfig
-
-        sized = {} if cfg is None or not cfg.memory_size else {
-            "memory_size": cfg.memory_size, "memory_cell": cfg.memory_cell}  # fmt: skip
-        return PlannerTeacher(PlannerTeacherConfig(**sized, lateral=name == "planner"))
-    raise ValueError(f"unknown teacher {name!r}: use one of {', '.join(TEACHERS)}")
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi

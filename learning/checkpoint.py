@@ -5,6 +5,8 @@
 ``weights_only=True`` (tensors, numbers, strings, lists, dicts) and allows only the numpy
 globals a training checkpoint needs for its replay arrays. A file that asks for anything else is
 refused with :class:`UnsafeCheckpointError`, a one-line message naming what it asked for.
+:class:`PolicyError` is what loading (and using) a policy raises when a name or file cannot be
+used; it lives here, below every module that loads or checks a policy.
 """
 
 from __future__ import annotations
@@ -13,6 +15,10 @@ import os
 import pickle
 import re
 from typing import Any
+
+
+class PolicyError(ValueError):
+    """A policy name or file that cannot be used; the message says how to fix it."""
 
 
 class UnsafeCheckpointError(ValueError):

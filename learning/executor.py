@@ -19,8 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from .baselines import MAX_STEP, PAN_LIMITS, TILT_LIMITS, OccupancyMap, _wrap, grid_distances
-from .memory import PLAN_CELL, _nearest_reachable
+from egoseek.sim.agent import wrap_angle
+
+from .body import MAX_STEP, PAN_LIMITS, TILT_LIMITS
+from .mapping import PLAN_CELL, OccupancyMap, grid_distances, nearest_reachable
 from .search_map import SearchMap
 
 WAY_MARGIN = 1.5
@@ -84,7 +86,7 @@ def way_path(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray) -> np.ndar
     cost[near & ~np.isfinite(cost) & (crop != OccupancyMap.OBSTACLE)] = 20.0
     cost[start] = 1.0
     dist, pred = grid_distances(cost, start)
-    end, _ = _nearest_reachable(dist, (int(goal[0]) - r0, int(goal[1]) - c0), tie_break=0.1)
+    end, _ = nearest_reachable(dist, (int(goal[0]) - r0, int(goal[1]) - c0), tie_break=0.1)
     node, path = int(end[0]) * dist.shape[1] + int(end[1]), []
     while node >= 0:
         path.append(divmod(node, dist.shape[1]))
@@ -152,7 +154,7 @@ def look_at(smap: SearchMap, state: np.ndarray, gaze_xy: np.ndarray, turn: float
     allowing for the body turning by ``turn`` this step."""
     forward, left = smap.body_frame(state, gaze_xy)
     distance = max(math.hypot(forward, left), 0.3)
-    pan = _wrap(math.atan2(left, forward) - turn)
+    pan = wrap_angle(math.atan2(left, forward) - turn)
     target = smap.target_xyz
     if target is not None and math.dist(gaze_xy, target[:2]) <= ExecutorConfig.target_radius:
         height = float(target[2])  # the mask's estimate: look at the target itself

@@ -28,9 +28,14 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
+from .body import executed_action, sensed_state
+from .checkpoint import PolicyError
 from .executor import ExecutorConfig, step_towards
-from .policy import GOAL_POLICY_FORMAT
+from .replay import resize_depth, to_uint8
 from .search_map import LAYERS, VECTOR, SearchMap
+
+GOAL_POLICY_FORMAT = "egoseek-goal-policy/1"
+"""The ``format`` of a learned searcher's policy file."""
 
 INPUTS = ("depth", "map", "mask", "head", "height", "target", "blocked")
 """The network's inputs, by the names ``egoseek eval --zero-input`` takes."""
@@ -176,9 +181,6 @@ def sensed_inputs(smap: SearchMap, state: np.ndarray, obs: dict, cfg: GoalNetCon
     The last action is not among them: in the teacher's steps it points at the target, and a
     student given it learns to keep going the way it went (the copycat problem of imitation).
     The ``goal`` layer is the student's own last choice, in training as when it acts."""
-    from .policy import resize_depth
-    from .replay import to_uint8
-
     layers = smap.egocentric(state)
     depth = resize_depth(np.asarray(obs["depth"][:1], np.float32), cfg.depth_size)
     vector = np.concatenate([
@@ -265,8 +267,6 @@ class GoalMapPolicy:
 
     def observe(self, obs: dict, info: dict | None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Integrate this frame; the map-frame state and the network's inputs."""
-        from .policy import executed_action, sensed_state
-
         body, state = sensed_state(obs, info, self.source or "the learned searcher")
         if body.body_radius is not None:
             self.smap.body_radius = float(body.body_radius)
@@ -327,8 +327,6 @@ def softmax(logits: np.ndarray) -> np.ndarray:
 def load_goal_policy(payload: dict, path: str, device: str = "cpu") -> GoalMapPolicy:
     """A ``GoalMapPolicy`` from a ``torch.load``-ed policy file, or a PolicyError naming what is
     missing."""
-    from .policy import PolicyError
-
     missing = [k for k in ("config", "net") if k not in payload]
     if missing:
         raise PolicyError(f"{path}: a {GOAL_POLICY_FORMAT} file needs {missing}; it has "

@@ -144,9 +144,8 @@ def exit_point(policy: GoalMapPolicy, state: np.ndarray, forward: float, left: f
     """(forward, left) of where the optimistic way from the student's map-frame ``state`` to the
     target (``forward``, ``left`` from the body, truth) first enters unknown space; the target's
     own when the way is all seen or the student's map has sighted the target."""
-    from .baselines import OccupancyMap
     from .executor import way_path
-    from .memory import PLAN_CELL
+    from .mapping import PLAN_CELL, OccupancyMap
 
     smap = policy.smap
     if smap.target_xyz is not None:
@@ -288,8 +287,7 @@ def _save(out: Path, name: str, payload) -> None:
 
 
 def _load_checkpoint(out: Path, recipe: SearchRecipe) -> dict:
-    from .checkpoint import UnsafeCheckpointError, load_checkpoint
-    from .policy import PolicyError
+    from .checkpoint import PolicyError, UnsafeCheckpointError, load_checkpoint
 
     path = out / CHECKPOINT
     if not path.is_file():

@@ -23,17 +23,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage
 
-from egoseek.sim.agent import BODY_RADIUS
+from egoseek.sim.agent import BODY_RADIUS, wrap_angle
 
-from .baselines import (
-    MAX_STEP,
-    FrontierConfig,
+from .mapping import (
+    PLAN_CELL,
+    GridConfig,
     OccupancyMap,
+    bumped,
     depth_points,
-    grid_distances,
-    locate_target,
+    shortest_path,
+    sight_target,
     target_visible,
 )
 
@@ -56,20 +56,6 @@ tells it which way round is open (docs/learning.md, *Imitation with a planner*).
 PATH_LOOKAHEAD = 0.2
 """Metres along the path to the point whose direction ``PLANNER`` gives."""
 
-PLAN_CELL = 0.1
-"""Cell of the planning grid: fine enough for doorways and the body's clearance (0.3 m cells
-are not: their paths graze furniture)."""
-
-IMPLAUSIBLY_NEAR = 0.4
-"""A sighting that puts the target this near (horizontally) is an occluder's edge under the
-mask's centroid, not the target: one that near and visible would have ended the episode (the
-search task succeeds within 0.5 m), so it is ignored."""
-
-BEYOND_DEPTH_GUESS = 6.0
-"""The mask sees further than the depth (5 m): a target seen beyond the depth's range is
-placed this far along its ray until a sighting within range says where it is."""
-
-
 class EgoMemory:
     """A world grid of ``cell`` metres around the episode's start; ``observe`` returns the
     ``size x size`` egocentric view of it. ``body_radius``: the clearance the path hint keeps
@@ -78,8 +64,8 @@ class EgoMemory:
     def __init__(self, size: int = 48, cell: float = 0.2, extent: float = 30.0,
                  planner: bool = False, body_radius: float = BODY_RADIUS):  # fmt: skip
         self.size, self.cell, self.planner = int(size), float(cell), bool(planner)
-        self.grid_cfg = FrontierConfig(cell=cell, extent=extent)
-        self.plan_cfg = FrontierConfig(cell=PLAN_CELL, extent=extent)
+        self.grid_cfg = GridConfig(cell=cell, extent=extent)
+        self.plan_cfg = GridConfig(cell=PLAN_CELL, extent=extent)
         self.body_radius = float(body_radius)
         # body-frame offsets of the egocentric cells: row 0 is furthest ahead, the agent's own
         # position is sampled by cell (size // 2, size // 2)
@@ -234,122 +220,6 @@ class EgoMemory:
         return packed
 
 
-def sight_target(depth: np.ndarray, mask: np.ndarray, state: np.ndarray,
-                 xyz: np.ndarray | None, guessed: bool) -> tuple[np.ndarray | None, bool, np.ndarray | None]:  # fmt: skip
-    """The target's estimate ``(xyz, guessed)`` after a frame whose mask shows it, seen from
-    ``state``, and the point located in it (None: no depth under the mask, or implausibly near).
-    With no depth under the mask, a first (or only guessed) estimate is the point
-    ``BEYOND_DEPTH_GUESS`` along the mask's ray."""
-    located = locate_target(depth, mask, state)
-    if located is not None:
-        if math.hypot(*(located[:2] - state[:2])) < IMPLAUSIBLY_NEAR:
-            return xyz, guessed, None
-        return located, False, located
-    if xyz is None or guessed:
-        return locate_target(depth, mask, state, far=BEYOND_DEPTH_GUESS), True, None
-    return xyz, guessed, None
-
-
-def bumped(last_state: np.ndarray | None, state: np.ndarray,
-           last_action: np.ndarray | None) -> np.ndarray | None:  # fmt: skip
-    """The unit world direction of the last move asked, when it got less than half of its
-    translation (a bumper); None otherwise."""
-    if last_action is None or last_state is None:
-        return None
-    ask = np.clip(np.asarray(last_action, np.float64)[:2], -1, 1) * MAX_STEP[:2]
-    c, s = math.cos(last_state[2]), math.sin(last_state[2])
-    ask_world = np.array([c * ask[0] - s * ask[1], s * ask[0] + c * ask[1]])
-    asked = float(np.hypot(*ask_world))
-    moved = float(np.hypot(*(state[:2] - last_state[:2])))
-    if asked < 0.02 or moved > 0.5 * asked:
-        return None
-    return ask_world / asked
-
-
-def shortest_path(grid: np.ndarray, visited: np.ndarray, start: tuple[int, int],
-                  target: tuple[int, int] | None, cell: float, body_radius: float = BODY_RADIUS,
-                  margin: float = 0.1, reach: float = 0.45,
-                  previous: tuple[int, int] | None = None, keep: float = 1.0) -> np.ndarray:  # fmt: skip
-    """Cells ``[N, 2]`` (row, col) from ``start`` to the goal over an ``OccupancyMap.grid()``
-    with ``cell`` metres per cell; empty when there is no goal or no way there.
-
-    Cells nearer than ``0.8 * body_radius`` to a mapped obstacle are impassable, nearer than
-    ``body_radius + margin`` passable but dear (x5): a body pressed against an obstacle must
-    still find a way off it. With a ``target`` the goal is the reachable cell nearest it (the
-    path may cross unknown space inside the seen area's bounding box, at x3; a cell with
-    ``body_radius + margin / 2`` of clearance if one is in reach), if that cell is within
-    ``reach`` of it; if not (a target seen over a partial wall or through a doorway), the
-    frontier nearest it by path plus straight-line distance, so the search goes on towards
-    it. Without a target, the best frontier: a seen cell next to unknown space, at least 0.9 m
-    away by path, more than 0.45 m from a ``visited`` cell, scored by path length minus 2.5 m
-    for a frontier whose 0.9 m surroundings are all unknown (the ``frontier`` searcher's rule);
-    the ``previous`` goal, if still such a frontier and scored within ``keep`` metres of the best,
-    stays the goal (without it two frontiers of about equal score trade places as the map grows
-    and the body walks back and forth between them)."""
-    unknown = grid == OccupancyMap.UNKNOWN
-    rows, cols = np.nonzero(~unknown)
-    if rows.size == 0:
-        return np.zeros((0, 2), int)
-    clearance = ndimage.distance_transform_edt(grid != OccupancyMap.OBSTACLE) * cell
-    base = np.where(clearance > 0.8 * body_radius, 1.0, np.inf)
-    base[clearance <= body_radius + margin] *= 5.0
-    base[start] = 1.0
-    goal = None
-    if target is not None:
-        box = np.zeros_like(unknown)
-        box[rows.min() : rows.max() + 1, cols.min() : cols.max() + 1] = True
-        cost = np.where(unknown, np.where(box, 3.0 * base, np.inf), base)
-        cost[start] = 1.0
-        dist, pred = grid_distances(cost, start)
-        # A goal the body surely fits on first: a mapped edge can be a few cm off the real one,
-        # and a goal inside that error is pressed against for the rest of the episode.
-        roomy = np.where(clearance >= body_radius + 0.5 * margin, dist, np.inf)
-        for candidates in (roomy, dist):
-            if np.isfinite(candidates).any():
-                nearest, d2 = _nearest_reachable(candidates, target, tie_break=0.1)
-                if math.sqrt(d2) * cell <= reach:
-                    goal = nearest
-                    break
-    if goal is None:
-        cost = np.where(unknown, np.inf, base)
-        dist, pred = grid_distances(cost, start)
-        frontier = ndimage.binary_dilation(unknown) & np.isfinite(dist) & ~unknown
-        frontier &= dist * cell >= 0.9
-        if visited.any():
-            frontier &= ndimage.distance_transform_edt(~visited) * cell > 0.45
-        if target is not None:
-            ij = np.indices(grid.shape)
-            toward = np.hypot(ij[0] - target[0], ij[1] - target[1]) * cell
-            score = np.where(frontier, dist * cell + toward, np.inf)
-        else:
-            window = max(3, int(round(0.9 / cell)) | 1)
-            gain = ndimage.uniform_filter(unknown.astype(np.float32), size=window)
-            score = np.where(frontier, dist * cell - 2.5 * gain, np.inf)
-        if not frontier.any():
-            if target is None:
-                return np.zeros((0, 2), int)
-            goal = _nearest_reachable(dist, target)[0]  # nothing left to explore: get close
-        else:
-            goal = np.unravel_index(np.argmin(score), score.shape)
-            if (target is None and previous is not None and frontier[previous]
-                    and score[previous] <= score[goal] + keep):  # fmt: skip
-                goal = previous
-    n_cols, node, path = dist.shape[1], int(goal[0]) * dist.shape[1] + int(goal[1]), []
-    while node >= 0:
-        path.append(divmod(node, n_cols))
-        node = int(pred[node])
-    return np.array(path[::-1], int)
-
-
-def _nearest_reachable(dist: np.ndarray, target: tuple[int, int], tie_break: float = 0.0):
-    """The cell with a finite ``dist`` nearest ``target`` (ties: ``tie_break`` x its path
-    distance), and its squared distance in cells."""
-    reachable = np.argwhere(np.isfinite(dist))
-    d2 = ((reachable - np.asarray(target)) ** 2).sum(1)
-    best = int(np.argmin(d2 + tie_break * dist[tuple(reachable.T)]))
-    return tuple(reachable[best]), float(d2[best])
-
-
 def vector_width(cfg) -> int:
     """Length of the memory's vector under recipe ``cfg`` (0 without a memory)."""
     return len(VECTOR) + len(PLANNER) * cfg.memory_planner if cfg.memory_size else 0
@@ -368,5 +238,5 @@ def state_from_camera_pose(world_from_camera: np.ndarray, tilt: float, pan: floa
     if pose.shape != (4, 4) or not np.isfinite(pose).all():
         raise ValueError(f"camera_pose must be a finite 4x4 matrix, got shape {pose.shape}")
     heading = math.atan2(pose[1, 1], pose[0, 1]) - math.pi / 2  # the camera's +Y is its left
-    yaw = (heading - pan + math.pi) % (2 * math.pi) - math.pi
+    yaw = wrap_angle(heading - pan)
     return np.array([pose[0, 3], pose[1, 3], yaw, pose[2, 3], tilt, pan])

@@ -24,7 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .baselines import ACTION_DIM, MAX_STEP, PAN_LIMITS, TILT_LIMITS, _wrap, scan_pan
+from egoseek.sim.agent import wrap_angle
+
+from .baselines import scan_pan
+from .body import ACTION_DIM, MAX_STEP, PAN_LIMITS, TILT_LIMITS, read_body_info, sensed_state
 from .memory import EgoMemory
 
 
@@ -66,8 +69,6 @@ class PlannerTeacher:
         self.scan_direction = 1.0
 
     def act(self, obs: dict, deterministic: bool = True, info: dict | None = None) -> np.ndarray:
-        from .policy import read_body_info, sensed_state
-
         body, state = sensed_state(obs, info, "the planner searcher")
         memory = self.memory
         self.last_action = read_body_info(memory, body, state, self.last_action)
@@ -124,7 +125,7 @@ class PlannerTeacher:
         else:
             action[2] = turn
         dyaw = float(np.clip(action[2], -1, 1)) * MAX_STEP[2]
-        pan_goal = _wrap(pan - dyaw) if pan_is_body else pan
+        pan_goal = wrap_angle(pan - dyaw) if pan_is_body else pan
         action[3] = (float(np.clip(tilt, *TILT_LIMITS)) - state[4]) / MAX_STEP[3]
         action[4] = (float(np.clip(pan_goal, *PAN_LIMITS)) - state[5]) / MAX_STEP[4]
         return np.clip(action, -1.0, 1.0).astype(np.float32)

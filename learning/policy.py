@@ -22,42 +22,24 @@ a copy with the same weights and its own copy of the memory (the replanner imagi
 from __future__ import annotations
 
 import copy
-import math
 from pathlib import Path
 
 import numpy as np
 
-from .baselines import MAX_STEP, TEACHERS, NoisyPolicy, RandomPolicy, _wrap, make_teacher
-from .checkpoint import UnsafeCheckpointError, load_checkpoint
+from .baselines import NoisyPolicy, RandomPolicy
+from .body import read_body_info, sensed_state
+from .checkpoint import PolicyError, UnsafeCheckpointError, load_checkpoint
+from .replay import center_crop, resize_depth, to_uint8
+from .teachers import TEACHERS, make_teacher
 
 POLICY_FORMAT = "egoseek-policy/1"
-GOAL_POLICY_FORMAT = "egoseek-goal-policy/1"  # goal_policy.py: the learned searcher
 DEFAULT_POLICY = Path(__file__).parent / "policies" / "default.pt"
 SEARCH_POLICY = Path(__file__).parent / "policies" / "search.pt"  # the learned searcher (search.md)
 BASELINES = ("random", "noisy", *TEACHERS)
 
 
-class PolicyError(ValueError):
-    """A policy name or file that cannot be used; the message says how to fix it."""
-
-
-def resize_depth(depth: np.ndarray, size: int) -> np.ndarray:
-    """``[K, S, S]`` -> ``[K, size, size]`` by area averaging (down) or bilinear (up)."""
-    if depth.shape[-1] == size:
-        return depth
-    import torch
-    import torch.nn.functional as F
-
-    t = torch.as_tensor(np.ascontiguousarray(depth, np.float32))[None]
-    mode = "area" if depth.shape[-1] > size else "bilinear"
-    kwargs = {} if mode == "area" else {"align_corners": False}
-    return F.interpolate(t, size=(size, size), mode=mode, **kwargs)[0].numpy()
-
-
 def preprocess_depth(depth: np.ndarray, image_size: int, pool: int) -> np.ndarray:
     """float depth ``[K, S, S]`` in [0, 1] -> uint8 ``[K, image_size // pool, ...]``."""
-    from .replay import to_uint8
-
     depth = np.asarray(depth, np.float32)
     if depth.ndim != 3 or depth.shape[1] != depth.shape[2]:
         raise PolicyError(f"depth must be [K, S, S] (square frames), got shape {depth.shape}")
@@ -138,9 +120,9 @@ class LearnedPolicy:
         if isinstance(payload, dict) and "policy" in payload and "format" not in payload:
             payload = payload["policy"]  # a training checkpoint holds the policy too
         found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
-        if found == GOAL_POLICY_FORMAT:
-            from .goal_policy import load_goal_policy
+        from .goal_policy import GOAL_POLICY_FORMAT, load_goal_policy
 
+        if found == GOAL_POLICY_FORMAT:
             return load_goal_policy(payload, str(path), device=device)
         if found != POLICY_FORMAT:
             raise PolicyError(
@@ -193,52 +175,11 @@ class LearnedPolicy:
         return self.last_action.copy()
 
 
-def sensed_state(obs: dict, info: dict | None, who: str = "this policy"):
-    """``(BodySense, state)``: what ``info["body"]`` says of the body, and the abstract state
-    ``[x, y, yaw, height, tilt, pan]`` a memory integrates this frame at (odometry, nominal
-    camera height, the observation's head angles); a PolicyError when there is none."""
-    from egoseek.sim.body_sense import BodySense
-
-    body = None if info is None else info.get("body")
-    if not isinstance(body, BodySense):
-        raise PolicyError(
-            f"{who} keeps a map and needs odometry: pass info={{'body': BodySense(odometry=[x, y, "
-            "yaw], camera_height=h)}} to act() (SearchEnv's info has it)"
-        )
-    return body, body.state(obs["head"])
-
-
-def read_body_info(memory, body, state: np.ndarray, asked: np.ndarray) -> np.ndarray:
-    """What a searcher keeping ``memory`` (an ``EgoMemory``) takes from ``body`` (a
-    ``BodySense``; ``LearnedPolicy.prepare`` says why): ``body_radius`` goes to the path hint,
-    and the last move to record is what odometry says the body did since the memory's last
-    state (``action_from_odometry``, unless ``blocked``), else the ``asked`` one."""
-    if body.body_radius is not None:
-        memory.body_radius = float(body.body_radius)
-    from_odometry = body.action_from_odometry and not body.blocked
-    if from_odometry and memory.last_state is not None:
-        return executed_action(memory.last_state, state)
-    return asked
-
-
-def executed_action(previous: np.ndarray, state: np.ndarray) -> np.ndarray:
-    """The normalised action ``[dx, dy, dyaw, dtilt, dpan]`` that moves the abstract body from
-    state ``previous`` to ``state`` (``[x, y, yaw, height, tilt, pan]``), clipped to [-1, 1]."""
-    previous, state = np.asarray(previous, np.float64), np.asarray(state, np.float64)
-    dx, dy = state[:2] - previous[:2]
-    c, s = math.cos(previous[2]), math.sin(previous[2])
-    dyaw = _wrap(state[2] - previous[2])
-    delta = np.array([c * dx + s * dy, -s * dx + c * dy, dyaw, *(state[4:6] - previous[4:6])])
-    return np.clip(delta / MAX_STEP, -1.0, 1.0).astype(np.float32)
-
-
 def network_obs(obs: dict, cfg, memory: tuple[np.ndarray, np.ndarray] | None = None,
                 last_action: np.ndarray | None = None) -> dict[str, np.ndarray]:  # fmt: skip
     """What the networks take for one env observation under recipe ``cfg``: the cropped uint8
     depth stack, mask features, head, and (recipes with them) the packed map and its vector
     (``memory``) and the last action."""
-    from .replay import center_crop
-
     depth = preprocess_depth(obs["depth"], cfg.image_size, cfg.pool)
     if depth.shape[0] != cfg.history:
         raise PolicyError(f"depth history must have {cfg.history} frames, got {depth.shape[0]}")

@@ -26,6 +26,20 @@ def to_uint8(depth: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(np.asarray(depth, np.float32) * 255.0), 0, 255).astype(np.uint8)
 
 
+def resize_depth(depth: np.ndarray, size: int) -> np.ndarray:
+    """``[K, S, S]`` -> ``[K, size, size]`` by area averaging (down) or bilinear (up): a policy
+    takes frames of any square size at the side it was trained on (the field of view is kept)."""
+    if depth.shape[-1] == size:
+        return depth
+    import torch
+    import torch.nn.functional as F
+
+    t = torch.as_tensor(np.ascontiguousarray(depth, np.float32))[None]
+    mode = "area" if depth.shape[-1] > size else "bilinear"
+    kwargs = {} if mode == "area" else {"align_corners": False}
+    return F.interpolate(t, size=(size, size), mode=mode, **kwargs)[0].numpy()
+
+
 @dataclass
 class Batch:
     """Sampled transitions; depth stacks are uint8 ``[B, K, S, S]`` (crop them before use)."""

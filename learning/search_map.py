@@ -21,16 +21,18 @@ import math
 
 import numpy as np
 
-from egoseek.sim.agent import BODY_RADIUS
+from egoseek.sim.agent import BODY_RADIUS, wrap_angle
 from egoseek.sim.body_sense import relative_pose
 
-from .baselines import (
-    FrontierConfig,
+from .mapping import (
+    PLAN_CELL,
+    GridConfig,
     OccupancyMap,
+    bumped,
     depth_points,
+    sight_target,
     target_visible,
 )
-from .memory import PLAN_CELL, bumped, sight_target
 from .scan_match import MatchConfig, likelihood_field, match
 
 LAYERS = ("free", "obstacle", "height", "visited", "target", "goal")
@@ -49,7 +51,7 @@ HEIGHT_SCALE = 2.0
 def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Pose ``b`` ``[x, y, yaw]`` given in the frame of pose ``a``, in ``a``'s parent frame."""
     c, s = math.cos(a[2]), math.sin(a[2])
-    yaw = (a[2] + b[2] + math.pi) % (2 * math.pi) - math.pi
+    yaw = wrap_angle(a[2] + b[2])
     return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], yaw])
 
 
@@ -74,8 +76,8 @@ class SearchMap:
         self.size, self.cell, self.extent = int(size), float(cell), float(extent)
         self.body_radius = float(body_radius)
         self.match_config = scan_match  # None: integrate at the odometry's pose
-        self.coarse_cfg = FrontierConfig(cell=cell, extent=extent)
-        self.fine_cfg = FrontierConfig(cell=PLAN_CELL, extent=extent)
+        self.coarse_cfg = GridConfig(cell=cell, extent=extent)
+        self.fine_cfg = GridConfig(cell=PLAN_CELL, extent=extent)
         offsets = (self.size // 2 - np.arange(self.size)) * self.cell
         self._forward, self._left = np.meshgrid(offsets, offsets, indexing="ij")
         self.reset()

@@ -150,8 +150,8 @@ class Trainer:
         rounds (the student drives, the teacher labels), each followed by more cloning. With
         ``checkpoint``, a checkpoint after each phase (a resumed run skips the phases done);
         ``stop_after_phase`` ends after that many phases (to test resumption)."""
-        from .baselines import make_teacher
         from .policy import LearnedPolicy
+        from .teachers import make_teacher
 
         cfg, teacher = self.cfg, make_teacher(self.cfg.teacher, self.cfg)
         for phase in range(self.progress.imitation_phases, cfg.dagger_rounds + 1):

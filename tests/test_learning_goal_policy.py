@@ -68,8 +68,8 @@ def test_teacher_labels_are_the_target_cell_in_the_body_frame():
 
 def test_exit_labels_lie_where_the_way_to_the_target_enters_unseen_space():
     """The default teacher's go label: on the student's own map, not at a target it cannot see."""
-    from egoseek.learning.baselines import OccupancyMap
     from egoseek.learning.goal_train import EXIT_MIN
+    from egoseek.learning.mapping import OccupancyMap
 
     policy = untrained()
     cfg = policy.config

@@ -9,13 +9,12 @@ import numpy as np
 import pytest
 import torch
 
-from egoseek.learning.baselines import OccupancyMap
+from egoseek.learning.mapping import OccupancyMap, shortest_path
 from egoseek.learning.memory import (
     LAYERS,
     PLANNER,
     VECTOR,
     EgoMemory,
-    shortest_path,
     state_from_camera_pose,
     unpack,
     vector_width,
@@ -94,7 +93,7 @@ def test_the_map_shows_what_the_camera_saw_in_the_body_frame():
 def test_the_target_layer_marks_a_target_in_view():
     env = make_env(small_memory_cpu(), seed=0, randomize_height=False, head_height=1.65,
                    height_noise=0.0, placement="no-cabinets")  # fmt: skip
-    from egoseek.learning.baselines import target_visible
+    from egoseek.learning.mapping import target_visible
 
     for seed in range(40):  # find a start that sees the target
         obs, info = env.reset(seed=seed)
@@ -231,7 +230,7 @@ def test_an_exploration_goal_is_kept_until_another_frontier_is_a_metre_better():
 
 
 def test_sightings_too_near_are_ignored_and_far_ones_kept_as_a_guess():
-    from egoseek.learning.memory import BEYOND_DEPTH_GUESS
+    from egoseek.learning.mapping import BEYOND_DEPTH_GUESS
 
     blob = np.zeros((84, 84), bool)
     blob[40:44, 40:44] = True  # the target at the image centre
@@ -289,8 +288,9 @@ def test_the_body_footprint_clears_obstacles_mapped_where_it_stands():
 
 
 def test_the_planner_teacher_finds_the_target_from_the_students_memory():
-    from egoseek.learning.baselines import RandomPolicy, make_teacher
+    from egoseek.learning.baselines import RandomPolicy
     from egoseek.learning.evaluate import evaluate
+    from egoseek.learning.teachers import make_teacher
 
     teacher = make_teacher("planner")
     assert teacher.memory.size == 64 and teacher.memory.planner
@@ -307,7 +307,7 @@ def test_the_planner_teacher_finds_the_target_from_the_students_memory():
 
 
 def test_the_forward_planner_teacher_never_side_steps():
-    from egoseek.learning.baselines import make_teacher
+    from egoseek.learning.teachers import make_teacher
 
     teacher = make_teacher("planner-forward")
     env = make_env(small_memory_cpu(), seed=0, randomize_height=False, head_height=1.05,
@@ -327,7 +327,7 @@ def test_the_forward_planner_teacher_never_side_steps():
 def test_the_planner_teacher_reads_the_full_body_loops_info_as_the_student_does():
     """In the loop (fetch drops side-steps) the teacher too takes its last move from odometry,
     so no phantom blocks; ``blocked`` keeps the asked move; ``body_radius`` reaches its hint."""
-    from egoseek.learning.baselines import make_teacher
+    from egoseek.learning.teachers import make_teacher
 
     teacher = make_teacher("planner")
     env = make_env(small_memory_cpu(), seed=0)
@@ -369,7 +369,7 @@ def test_a_memory_policy_needs_odometry_and_its_fork_leaves_it_alone(tmp_path):
 
 
 def test_executed_action_inverts_a_move_in_the_body_frame():
-    from egoseek.learning.policy import executed_action
+    from egoseek.learning.body import executed_action
 
     facing_y = np.array([1.0, 2.0, np.pi / 2, 1.6, 0.0, 0.0])
     moved = np.array([0.95, 2.2, np.pi / 2 + 0.25, 1.6, 0.1, -0.2])  # 0.2 ahead, 0.05 to the left
@@ -462,7 +462,7 @@ def test_a_run_interrupted_between_dagger_rounds_resumes_to_the_same_policy(tmp_
 
 
 def test_replay_maps_equal_what_the_policy_builds(tmp_path):
-    from egoseek.learning.baselines import make_teacher
+    from egoseek.learning.teachers import make_teacher
 
     policy = memory_policy(tmp_path)
     cfg = policy.config

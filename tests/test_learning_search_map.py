@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from egoseek.learning.baselines import OccupancyMap
 from egoseek.learning.executor import step_towards, way_to
+from egoseek.learning.mapping import OccupancyMap
 from egoseek.learning.scan_match import MatchConfig, likelihood_field, match
 from egoseek.learning.search_map import LAYERS, VECTOR, SearchMap, compose, invert
 from egoseek.sim import SearchEnv
