@@ -22,6 +22,7 @@ import numpy as np
 
 from egoseek.messages import Action, ActReply, ActRequest, BodyPose, DepthImage, HeadState
 from egoseek.sim.body_sense import BodySense
+from egoseek.sim.observation import ObservationHistory
 
 
 class PolicyServer:
@@ -37,13 +38,13 @@ class PolicyServer:
         self.policy = policy
         self.history = int(history)
         self.deterministic = bool(deterministic)
-        self.frames: np.ndarray | None = None
+        self.observations: ObservationHistory | None = None  # the streamed frames' history
         self.episode: int | None = None
         self.head: tuple[float, float] | None = None  # (tilt, pan) from head/state
         self.body: BodyPose | None = None  # the latest body/pose: the body's odometry
         self.pending: DepthImage | None = None  # a frame waiting for its body/pose
         self.camera_height = float(camera_height)
-        BodySense(odometry=np.zeros(3), camera_height=self.camera_height)  # checks the height
+        BodySense.of_state(np.r_[np.zeros(3), self.camera_height])  # checks the height
         self.needs_state = bool(getattr(policy, "needs_state", False))
         self.served_episode: int | None = None  # the episode of policy/act's memory
         self.imagined = None  # the fork imagined requests act on
@@ -149,22 +150,20 @@ class PolicyServer:
         from egoseek.sim.mask_features import mask_features
 
         depth = np.asarray(msg.depth, np.float32)
+        features = mask_features(np.asarray(msg.mask))
+        head = self.head if self.head is not None else (msg.tilt, msg.pan)
+        history = self.observations
         if (
-            self.frames is None
+            history is None
             or msg.episode != self.episode
-            or self.frames.shape[1:] != depth.shape
+            or history.frames.shape[1:] != depth.shape
         ):
-            self.frames = np.repeat(depth[None], self.history, axis=0)
+            self.observations = ObservationHistory.start(depth, features, head, self.history)
             self.episode = msg.episode
             self.policy.reset()
         else:
-            self.frames = np.concatenate([depth[None], self.frames[:-1]])
-        tilt, pan = self.head if self.head is not None else (msg.tilt, msg.pan)
-        obs = {
-            "depth": self.frames.copy(),
-            "mask": mask_features(np.asarray(msg.mask)),
-            "head": np.array([tilt, pan], np.float32),
-        }
+            history.push(depth, features, head)
+        obs = self.observations.observation()
         info = None
         if self.needs_state:  # odometry: where the body's own motion says it is
             state = self.odometry(msg)

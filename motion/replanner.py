@@ -56,6 +56,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from egoseek.sim.observation import ObservationHistory
+
 from .base import MotionChunk, MotionGenerator, wrap_angle
 
 Render = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -133,27 +135,6 @@ class Cycle:
         return len(self.chunk)
 
 
-@dataclass
-class DepthHistory:
-    """The K newest depth frames (newest first) and the newest mask's features."""
-
-    frames: np.ndarray
-    mask: np.ndarray
-    head: np.ndarray = field(default_factory=lambda: np.zeros(2, np.float32))
-
-    def push(self, depth: np.ndarray, mask_features: np.ndarray, head: np.ndarray) -> None:
-        self.frames = np.concatenate([np.asarray(depth, np.float32)[None], self.frames[:-1]])
-        self.mask = np.asarray(mask_features, np.float32)
-        self.head = np.asarray(head, np.float32)
-
-    def copy(self) -> DepthHistory:
-        return DepthHistory(self.frames.copy(), self.mask.copy(), self.head.copy())
-
-    def observation(self) -> dict[str, np.ndarray]:
-        """SearchEnv's observation: ``depth [K, H, W]``, ``mask [29]``, ``head [tilt, pan]``."""
-        return {"depth": self.frames.copy(), "mask": self.mask.copy(), "head": self.head.copy()}
-
-
 def _default_features() -> Callable[[np.ndarray], np.ndarray]:
     from egoseek.sim.mask_features import mask_features
 
@@ -186,7 +167,7 @@ class Replanner:
         self.features = features or _default_features()
         self.dense = dense
         self.state = np.zeros(6)
-        self.history: DepthHistory | None = None
+        self.history: ObservationHistory | None = None
         self.attempts = 0  # abstract trajectories generated (section 6.4's "number of attempts")
         self.penetrations = 0
         self.holds = 0
@@ -203,11 +184,8 @@ class Replanner:
         self.generator.reset(self.state)
         self.state[3] = self.generator.camera_height  # the character's own camera height
         depth, mask = self.render(self.state)
-        k = self.config.history
-        self.history = DepthHistory(
-            np.repeat(np.asarray(depth, np.float32)[None], k, axis=0),
-            np.asarray(self.features(mask), np.float32),
-            self.state[4:6].astype(np.float32),
+        self.history = ObservationHistory.start(
+            depth, self.features(mask), self.state[4:6], self.config.history
         )
         self.last_mask = mask
         self.attempts = self.penetrations = self.holds = self.still_cycles = self.bumps = 0

@@ -20,14 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from egoseek.sim.agent import wrap_angle
+
 MOVING = 1e-6
 """A step whose translation (m) and turn (rad) are both below this did not move the body: no
 noise accumulates while it stands still."""
-
-
-def wrap_angle(angle: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def relative_pose(origin: np.ndarray, pose: np.ndarray) -> np.ndarray:
@@ -161,11 +158,25 @@ class BodySense:
     __hash__ = None
 
     @classmethod
-    def of_state(cls, state: np.ndarray, **facts) -> BodySense:
-        """The sense of a body at abstract state ``[x, y, yaw, height, ...]`` read without noise
-        (the full-body loop, where states are the character's own)."""
+    def of_state(
+        cls,
+        state: np.ndarray,
+        *,
+        blocked: bool = False,
+        action_from_odometry: bool = False,
+        body_radius: float | None = None,
+    ) -> BodySense:
+        """The sense of a body whose odometry and nominal camera height are ``state``'s
+        ``[x, y, yaw, height, ...]``: the one way every loop (SearchEnv, the replanner, the
+        policy server) tells a searcher of its body, so the facts it passes are named once."""
         state = np.asarray(state, np.float64)
-        return cls(odometry=state[:3], camera_height=float(state[3]), **facts)
+        return cls(
+            odometry=state[:3],
+            camera_height=float(state[3]),
+            blocked=bool(blocked),
+            action_from_odometry=bool(action_from_odometry),
+            body_radius=body_radius,
+        )
 
     def state(self, head: np.ndarray) -> np.ndarray:
         """The abstract state a memory integrates a frame at: ``[x, y, yaw, height, tilt, pan]``

@@ -30,6 +30,7 @@ import trimesh
 from egoseek.sim.agent import AbstractAgent, AgentConfig
 from egoseek.sim.body_sense import BodySense, Odometry, OdometryNoise
 from egoseek.sim.mask_features import FEATURE_SIZE, mask_features
+from egoseek.sim.observation import ObservationHistory
 from egoseek.sim.render import DepthCamera, camera_pose_from_state
 
 REWARD_WEIGHTS = (1.0, 1.0, 1.0, 0.1)  # success, distance, live, collision (paper, eq. 2)
@@ -245,8 +246,7 @@ class SearchEnv(gym.Env):
         self.target = np.zeros(3)
         self._first_seed = seed
         self._geodesic = None
-        self._depths = np.zeros((self.history, size, size), np.float32)
-        self._mask_features = np.zeros(FEATURE_SIZE, np.float32)
+        self._history: ObservationHistory | None = None
         self._visible = False
         self._base_height = DEFAULT_HEIGHT
         self._steps = 0
@@ -277,8 +277,10 @@ class SearchEnv(gym.Env):
         self._shortest = float(self._geodesic(start[:2])[0])
         self._steps = 0
         depth, mask = self._observe_state()
-        self._depths[:] = depth  # the history starts filled with the first frame
-        self._update_mask(mask)
+        features = self._update_mask(mask)
+        self._history = ObservationHistory.start(
+            depth, features, self.agent.state[4:6], self.history
+        )
         self._success = False
         return self._observation(), self._info()
 
@@ -289,9 +291,7 @@ class SearchEnv(gym.Env):
         self.odometry.update(self.agent.state[:3])
         self._steps += 1
         depth, mask = self._observe_state()
-        self._depths[1:] = self._depths[:-1]  # shift the history in place, newest first
-        self._depths[0] = depth
-        self._update_mask(mask)
+        self._history.push(depth, self._update_mask(mask), self.agent.state[4:6])
         distance = self.distance_to_target()
         self._success = self._visible and distance <= self.success_distance
         reward = self.reward(self._success, distance, self._visible, self.agent.collisions)
@@ -376,17 +376,14 @@ class SearchEnv(gym.Env):
         self.agent.state[3] = height
         return self.camera.render(camera_pose_from_state(self.agent.state))
 
-    def _update_mask(self, mask: np.ndarray) -> None:
-        self._mask_features = mask_features(mask)
-        self._visible = bool(self._mask_features[4:].any())
+    def _update_mask(self, mask: np.ndarray) -> np.ndarray:
+        """The newest mask's features (and whether they show the target)."""
+        features = mask_features(mask)
+        self._visible = bool(features[4:].any())
+        return features
 
     def _observation(self) -> dict[str, np.ndarray]:
-        state = self.agent.state
-        return {
-            "depth": self._depths.copy(),
-            "mask": self._mask_features.copy(),
-            "head": np.array([state[4], state[5]], np.float32),
-        }
+        return self._history.observation()
 
     def _info(self) -> dict[str, Any]:
         state = self.agent.state
@@ -404,5 +401,5 @@ class SearchEnv(gym.Env):
             "steps": self._steps,
             "scene": self.scene.name,
             "height": self._base_height,
-            "body": BodySense(odometry=self.odometry.pose, camera_height=self._base_height),
+            "body": BodySense.of_state(np.r_[self.odometry.pose, self._base_height]),
         }

@@ -90,7 +90,9 @@ def test_policy_node_streams_depth_to_actions(policy_file, spawn_node, make_node
     assert last.values.shape == (5,) and np.all(np.abs(last.values) <= 1) and last.episode == 1
 
 
-def test_policy_server_keeps_the_history_like_search_env(policy_file):
+def test_policy_server_streams_frames_into_an_observation_history(policy_file):
+    """camera/depth frames enter the one ObservationHistory (tests/test_sim_observation.py): filled
+    at an episode's first frame, newest first; the head from head/state once one came."""
     server = PolicyServer(load_policy(policy_file))
     depth, mask = frames(2, n=7)
     seen = []
