@@ -32,4 +32,3 @@ def test_copies_and_observations_do_not_share_arrays():
     obs = history.observation()
     obs["depth"][:] = 5.0
     np.testing.assert_array_equal(history.frames, np.stack([frame(0)] * 2))
-
