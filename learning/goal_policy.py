@@ -102,7 +102,8 @@ def build_net(cfg: GoalNetConfig):
     class GoalMapNet(nn.Module):
         """Map layers + coordinates -> a small U-Net; the depth CNN's and the vector MLP's
         features join at the bottleneck (1/8 of the window); two logit maps (go, look) at half
-        the window's resolution, and a value."""
+        the window's resolution, and a value read from the bottleneck's features detached (its
+        regression in RL must not reshape what the heatmaps were taught)."""
 
         def __init__(self) -> None:
             super().__init__()
@@ -140,7 +141,7 @@ def build_net(cfg: GoalNetConfig):
             y = self.up3(torch.cat([up(x3, scale_factor=2.0), x2], 1))
             y = self.up2(torch.cat([up(y, scale_factor=2.0), x1], 1))
             y = self.logits(y)
-            return y[:, 0].flatten(1), y[:, 1].flatten(1), self.value(pooled)[:, 0]
+            return y[:, 0].flatten(1), y[:, 1].flatten(1), self.value(pooled.detach())[:, 0]
 
     return GoalMapNet()
 

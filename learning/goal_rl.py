@@ -8,6 +8,12 @@ the training homes, computes generalised advantage estimates with the network's 
 takes ``rl_epochs`` passes of clipped-surrogate updates (Schulman et al. 2017) over them. The
 value head was not trained by imitation, so the first ``rl_value_warmup`` iterations update it
 alone (the policy's advantages would otherwise be noise).
+
+Two choices protect what imitation taught: the value head reads the trunk's features detached
+(``goal_policy.build_net``), so regressing returns never reshapes the features the heatmaps use;
+and the choices are drawn at ``rl_temperature`` (below 1: nearer the argmax that evaluation
+takes, so RL improves the behaviour that is measured, not a much noisier one). Rewards are
+scaled by ``rl_reward_scale`` for the value regression and the advantages.
 """
 
 from __future__ import annotations
@@ -35,8 +41,9 @@ class Rollout:
     episodes: int = 0
 
 
-def play(policy: GoalMapPolicy, env, seeds: list[int], rng: np.random.Generator) -> Rollout:
-    """Episodes at ``seeds`` with choices sampled from the policy's softmaxes."""
+def play(policy: GoalMapPolicy, env, seeds: list[int], rng: np.random.Generator,
+         temperature: float = 1.0) -> Rollout:  # fmt: skip
+    """Episodes at ``seeds`` with choices sampled from the policy's softmaxes at ``temperature``."""
     import torch
 
     keys = ("map", "depth", "vector")
@@ -51,8 +58,8 @@ def play(policy: GoalMapPolicy, env, seeds: list[int], rng: np.random.Generator)
             state, inputs = policy.observe(obs, info)
             with torch.no_grad():
                 goal_logits, gaze_logits, value = policy.net(*to_tensors({k: v[None] for k, v in inputs.items()}, "cpu"))
-            goal_p = torch.softmax(goal_logits[0].double(), 0).numpy()
-            gaze_l = gaze_logits[0].double().masked_fill(torch.as_tensor(~policy.disc), -np.inf)
+            goal_p = torch.softmax(goal_logits[0].double() / temperature, 0).numpy()
+            gaze_l = gaze_logits[0].double().masked_fill(torch.as_tensor(~policy.disc), -np.inf) / temperature
             gaze_p = torch.softmax(gaze_l, 0).numpy()
             goal = int(rng.choice(goal_p.size, p=goal_p / goal_p.sum()))
             gaze = int(rng.choice(gaze_p.size, p=gaze_p / gaze_p.sum()))
@@ -77,9 +84,10 @@ def play(policy: GoalMapPolicy, env, seeds: list[int], rng: np.random.Generator)
                    episodes=len(seeds))  # fmt: skip
 
 
-def advantages(r: Rollout, gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
-    """GAE advantages and value targets. A truncated episode's last step bootstraps from its
-    own value (the next observation is not kept); a successful one from nothing."""
+def advantages(r: Rollout, gamma: float, lam: float, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """GAE advantages and value targets of the rewards times ``scale``. A truncated episode's
+    last step bootstraps from its own value (the next observation is not kept); a successful
+    one from nothing."""
     n = len(r.reward)
     adv = np.zeros(n, np.float32)
     running = 0.0
@@ -89,7 +97,7 @@ def advantages(r: Rollout, gamma: float, lam: float) -> tuple[np.ndarray, np.nda
             running = 0.0
         else:
             next_value = float(r.value[t + 1])
-        delta = r.reward[t] + gamma * next_value - r.value[t]
+        delta = scale * r.reward[t] + gamma * next_value - r.value[t]
         running = delta + gamma * lam * running
         adv[t] = running
     return adv, adv + r.value
@@ -100,7 +108,8 @@ def update(net, optimiser, r: Rollout, recipe, rng: np.random.Generator, disc: n
     """``rl_epochs`` passes of PPO minibatches over the rollout; mean losses."""
     import torch
 
-    adv, returns = advantages(r, recipe.rl_gamma, recipe.rl_lambda)
+    adv, returns = advantages(r, recipe.rl_gamma, recipe.rl_lambda, recipe.rl_reward_scale)
+    tau = recipe.rl_temperature
     adv = (adv - adv.mean()) / (adv.std() + 1e-6)
     mask = torch.as_tensor(~disc)
     n = len(r.reward)
@@ -112,8 +121,8 @@ def update(net, optimiser, r: Rollout, recipe, rng: np.random.Generator, disc: n
         for start in range(0, n, recipe.rl_minibatch):
             idx = order[start : start + recipe.rl_minibatch]
             goal_logits, gaze_logits, value = net(*to_tensors({k: v[idx] for k, v in r.inputs.items()}, "cpu"))
-            goal_logp = torch.log_softmax(goal_logits, 1)
-            gaze_logp = torch.log_softmax(gaze_logits.masked_fill(mask, -1e9), 1)
+            goal_logp = torch.log_softmax(goal_logits / tau, 1)
+            gaze_logp = torch.log_softmax(gaze_logits.masked_fill(mask, -1e9) / tau, 1)
             goal, gaze = torch.as_tensor(r.goal[idx]), torch.as_tensor(r.gaze[idx])
             logp = goal_logp.gather(1, goal[:, None])[:, 0] + gaze_logp.gather(1, gaze[:, None])[:, 0]
             ratio = torch.exp(logp - torch.as_tensor(r.logp[idx]))

@@ -102,6 +102,11 @@ class SearchRecipe:
     rl_value_coef: float = 0.5
     rl_entropy: float = 0.001
     """Entropy bonus of the go cell's softmax."""
+    rl_temperature: float = 0.5
+    """Softmax temperature of the choices played and optimised (evaluation takes the argmax)."""
+    rl_reward_scale: float = 0.1
+    """Rewards times this for the value head and the advantages (equation 2's returns reach
+    -100: unscaled, the value regression's gradients dwarf the policy's)."""
 
     def to_dict(self) -> dict:
         out = asdict(self)
@@ -426,7 +431,7 @@ def _reinforcement(ctx: _RunContext, policy: GoalMapPolicy, env) -> dict:
     for i in range(run["rl_iteration"], recipe.rl_iterations):
         started = time.perf_counter()
         seeds = [episode_seed(ctx.seed, i * 1000 + e, stream=3) for e in range(recipe.rl_episodes)]
-        rollout = play(policy, env, seeds, np.random.default_rng([ctx.seed, 13, i]))
+        rollout = play(policy, env, seeds, np.random.default_rng([ctx.seed, 13, i]), recipe.rl_temperature)
         ctx.bar.update(recipe.rl_episodes)
         torch.manual_seed(ctx.seed * 1000 + 500 + i)
         losses = update(ctx.net, ctx.optimiser, rollout, recipe, np.random.default_rng([ctx.seed, 17, i]),

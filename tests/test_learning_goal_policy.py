@@ -233,3 +233,23 @@ def test_a_head_locked_searcher_is_evaluated_with_its_head_where_it_was_trained(
     assert np.all(action[3:] == 0.0)
     obs, *_ = env.step(np.ones(5, np.float32))  # head actions are ignored by the locked body
     np.testing.assert_allclose(obs["head"], [-0.35, 0.0], atol=1e-6)
+
+
+def test_the_value_regression_leaves_the_heatmaps_features_alone():
+    """RL's value head reads the trunk detached: its loss moves only its own weights."""
+    recipe = SMOKE
+    net = build_net(recipe.net)
+    cfg = recipe.net
+    maps = torch.rand(2, 6, cfg.map_size, cfg.map_size)
+    depth = torch.rand(2, 1, cfg.depth_size, cfg.depth_size)
+    vector = torch.rand(2, cfg.vector_size)
+    goal, gaze, value = net(maps, depth, vector)
+    (value**2).sum().backward()
+    trunk = [p.grad for name, p in net.named_parameters() if not name.startswith("value.")]
+    head = [p.grad for name, p in net.named_parameters() if name.startswith("value.")]
+    assert all(g is None or not g.any() for g in trunk)
+    assert all(g is not None and g.any() for g in head)
+    net.zero_grad()
+    goal.sum().backward()  # the heatmaps do reach the trunk
+    assert any(p.grad is not None and p.grad.any() for name, p in net.named_parameters()
+               if name.startswith("down1."))  # fmt: skip
