@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import time
 from typing import Any
 
@@ -21,6 +22,7 @@ import msgpack
 import numpy as np
 
 from .core import ArraySpec, Message, message_type, type_hints
+from .validate import Check, checker, describe, header_fields
 
 
 class DecodeError(ValueError):
@@ -40,17 +42,26 @@ class Header:
 
     @classmethod
     def unpack(cls, data: bytes | memoryview) -> Header:
+        """The header frame, every field checked: raises DecodeError naming what is wrong."""
         try:
-            raw = msgpack.unpackb(bytes(data))
-            return cls(
-                type=str(raw["type"]),
-                hash=str(raw["hash"]),
-                seq=int(raw.get("seq", 0)),
-                stamp=float(raw.get("stamp", 0.0)),
-                sender=str(raw.get("sender", "")),
-            )
+            raw = msgpack.unpackb(data)
         except Exception as exc:  # msgpack raises many kinds
-            raise DecodeError(f"malformed header frame ({exc})") from None
+            raise DecodeError(f"malformed header frame: not msgpack ({_what(exc)})") from None
+        return cls.from_map(raw)
+
+    @classmethod
+    def from_map(cls, raw: Any) -> Header:
+        """A header from an unpacked header map (DecodeError when a field has the wrong type)."""
+        try:
+            return cls(*header_fields(raw))
+        except ValueError as exc:
+            raise DecodeError(f"malformed header frame: {exc}") from None
+
+
+def _what(exc: BaseException) -> str:
+    """An exception as ``Name: text`` (msgpack's often have no text)."""
+    text = str(exc).strip()[:120]
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 _PLAIN = (int, float, str, bool, type(None))
@@ -64,18 +75,28 @@ class _FieldPlan:
     names: frozenset[str]
     nested: dict[str, type]  # fields holding another message class
     direct: bool  # no nested messages, no __post_init__: decode without calling __init__
+    arrays: tuple[tuple[str, ArraySpec, str], ...]  # (name, spec, dtype as an encoder writes it)
+    checks: tuple[tuple[str, Check], ...]  # the other fields' type checks
 
 
 @functools.cache
 def _plan(cls: type) -> _FieldPlan:
     fields = tuple((f.name, f.name in cls.ARRAY_FIELDS) for f in dataclasses.fields(cls))
     names = frozenset(name for name, _ in fields)
+    hints = type_hints(cls)
     nested = {
         name: hint
-        for name, hint in type_hints(cls).items()
+        for name, hint in hints.items()
         if name in names and isinstance(hint, type) and issubclass(hint, Message)
     }
-    return _FieldPlan(fields, names, nested, not nested and not hasattr(cls, "__post_init__"))
+    arrays = tuple(
+        (name, spec, np.dtype(spec.dtype).str) for name, spec in cls.ARRAY_FIELDS.items()
+    )
+    checks = tuple(
+        (name, checker(hints.get(name, Any), Message)) for name, is_array in fields if not is_array
+    )
+    direct = not nested and not hasattr(cls, "__post_init__")
+    return _FieldPlan(fields, names, nested, direct, arrays, checks)
 
 
 def _pack_value(value: Any) -> Any:
@@ -114,20 +135,18 @@ def decode(cls: type, body: bytes | memoryview, frames: list) -> Message:
     try:
         fields = msgpack.unpackb(body)
     except Exception as exc:
-        raise DecodeError(f"{cls.TYPE}: malformed body frame ({exc})") from None
+        raise DecodeError(f"{cls.TYPE}: malformed body frame ({_what(exc)})") from None
     if not isinstance(fields, dict):
         raise DecodeError(f"{cls.TYPE}: body is not a map")
     plan = _plan(cls)
     try:
-        for name, spec in cls.ARRAY_FIELDS.items():
-            ref = fields[name]
-            buf = frames[ref["__nd__"]]
-            buf = buf.buffer if hasattr(buf, "buffer") else buf  # zmq.Frame
-            array = np.frombuffer(buf, dtype=np.dtype(ref["dtype"])).reshape(ref["shape"])
-            fields[name] = _checked(name, spec, array)
+        for name, spec, wire_dtype in plan.arrays:
+            fields[name] = _array(name, spec, wire_dtype, fields.get(name), frames)
         unknown = fields.keys() - plan.names
         if unknown:
-            raise ValueError(f"unknown field(s) {sorted(unknown)}; fields are {sorted(plan.names)}")
+            shown = sorted(str(k)[:40] for k in unknown)[:5]
+            raise ValueError(f"unknown field(s) {shown}; fields are {sorted(plan.names)}")
+        _check_values(plan, fields)
         if plan.direct and len(fields) == len(plan.names):
             # Every field present and checked: fill the frozen dataclass without __init__,
             # which would check (and possibly copy) the arrays again.
@@ -141,6 +160,59 @@ def decode(cls: type, body: bytes | memoryview, frames: list) -> Message:
         return cls(**fields)  # defaults for missing fields, nested messages
     except Exception as exc:
         raise DecodeError(f"{cls.TYPE}: body does not match the schema ({exc})") from None
+
+
+def check_fields(cls: type, fields: dict) -> dict:
+    """``fields`` (a body map without arrays) with every field's type checked; ValueError names
+    the first field that does not fit."""
+    plan = _plan(cls)
+    unknown = fields.keys() - plan.names
+    if unknown:
+        raise ValueError(f"unknown field(s) {sorted(map(str, unknown))[:5]}")
+    _check_values(plan, fields)
+    return fields
+
+
+def _check_values(plan: _FieldPlan, fields: dict) -> None:
+    for name, check in plan.checks:
+        if name in fields:
+            try:
+                fields[name] = check(fields[name])
+            except ValueError as exc:
+                raise ValueError(f"field {name!r} {exc}") from None
+
+
+MAX_DIMS = 32
+
+
+def _array(name: str, spec: ArraySpec, wire_dtype: str, ref: Any, frames: list) -> np.ndarray:
+    """The array field ``name`` from its body entry ``{"__nd__", "dtype", "shape"}``."""
+    if not isinstance(ref, dict):
+        raise ValueError(f"field {name!r} must be an array reference, got {describe(ref)}")
+    index, dtype, shape = ref.get("__nd__"), ref.get("dtype"), ref.get("shape")
+    if type(index) is not int or not 0 <= index < len(frames):
+        raise ValueError(
+            f"field {name!r}: array frame {describe(index)} does not exist ({len(frames)} sent)"
+        )
+    if dtype != wire_dtype:
+        try:
+            same = isinstance(dtype, str) and len(dtype) < 16 and np.dtype(dtype) == spec.dtype
+        except Exception:  # numpy rejects the text in many ways
+            same = False
+        if not same:
+            raise ValueError(f"field {name!r}: dtype {describe(dtype)} is not {spec.dtype}")
+    if (
+        not isinstance(shape, (list, tuple))
+        or len(shape) > MAX_DIMS
+        or not all(type(n) is int and n >= 0 for n in shape)
+    ):
+        raise ValueError(f"field {name!r}: shape must be a list of sizes, got {describe(shape)}")
+    buf = frames[index]
+    buf = buf.buffer if hasattr(buf, "buffer") else buf  # zmq.Frame
+    array = np.frombuffer(buf, dtype=spec.dtype)
+    if array.size != math.prod(shape):
+        raise ValueError(f"field {name!r}: {array.size} values sent for shape {list(shape)}")
+    return _checked(name, spec, array.reshape(shape))
 
 
 def _checked(name: str, spec: ArraySpec, array: np.ndarray) -> np.ndarray:

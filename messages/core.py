@@ -66,6 +66,7 @@ class Message:
     SCHEMA: ClassVar[dict]
     SCHEMA_HASH: ClassVar[str]
     ARRAY_FIELDS: ClassVar[dict[str, ArraySpec]]
+    QUEUE: ClassVar[Any] = None  # subscribers' default queue: "latest", N, or None (keep_last 10)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain Python/JSON-friendly view (arrays become nested lists)."""

@@ -8,6 +8,8 @@ about +Z (0 = +X); head ``pan`` is yaw relative to the body (+ = left), ``tilt``
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 
 from .core import Message, NDArray, message, ndarray
@@ -20,6 +22,7 @@ ACTION_COLUMNS = ("dx", "dy", "dyaw", "dtilt", "dpan")
 class DepthImage(Message):
     """One egocentric frame: depth normalised to [0, 1] (1 = max range or nothing) and target mask."""
 
+    QUEUE: ClassVar[str] = "latest"  # a subscriber acts on the newest frame, never a backlog
     stamp: float
     depth: NDArray = ndarray("float32", (None, None))
     mask: NDArray = ndarray("uint8", (None, None))
@@ -45,6 +48,7 @@ class HeadState(Message):
     """Measured head angles. ``stale`` is true when the reading could not be refreshed;
     ``clamped`` when the last command was outside the limits; ``error`` says what went wrong."""
 
+    QUEUE: ClassVar[int] = 5  # sensor data: a few of the newest readings (ROS 2's sensor depth)
     stamp: float
     pan: float
     tilt: float

@@ -139,7 +139,7 @@ def test_sigkilled_recorder_loses_under_a_second_and_the_rest_plays(
     recovered = [m.decode().pan for m in LogReader(path).messages(topics=["head/state"])]
     listener = make_node("listener")
     heard: list[float] = []
-    listener.subscribe("head/state", HeadState, lambda m: heard.append(m.pan))
+    listener.subscribe("head/state", HeadState, lambda m: heard.append(m.pan), queue=1000)
     player = Cli(hub, tmp_path, "play", str(path), "--rate", "5", *DELAY)
     listener.spin_until(lambda: len(heard) >= len(recovered), timeout=30)
     code, _ = player.finish()
@@ -206,8 +206,8 @@ def test_play_keeps_cross_topic_order_for_a_slow_subscriber_and_follows_clock(
 
         return callback
 
-    slow.subscribe("a", HeadState, on("a"))
-    slow.subscribe("b", DepthImage, on("b"))
+    slow.subscribe("a", HeadState, on("a"), queue=1000)  # every message, however slow
+    slow.subscribe("b", DepthImage, on("b"), queue=1000)
     follower = make_node("follower", use_sim_time=True)
     clocks: list[float] = []
     follower.subscribe("/clock", Clock, lambda m: clocks.append(m.stamp))
@@ -240,8 +240,10 @@ def test_play_rate_topics_start_and_loop(hub, make_node, tmp_path):
     path = synthetic_log(tmp_path / "log.mcap", n, spacing)
     listener = make_node("listener")
     got: list[tuple[float, str, float]] = []
-    listener.subscribe("a", HeadState, lambda m: got.append((time.monotonic(), "a", m.stamp)))
-    listener.subscribe("b", DepthImage, lambda m: got.append((time.monotonic(), "b", m.stamp)))
+    listener.subscribe("a", HeadState, lambda m: got.append((time.monotonic(), "a", m.stamp)),
+                       queue=1000)  # fmt: skip
+    listener.subscribe("b", DepthImage, lambda m: got.append((time.monotonic(), "b", m.stamp)),
+                       queue=1000)  # fmt: skip
 
     # original timing (rate 1): the 0.78 s of the log take at least that long to arrive
     player = Cli(hub, tmp_path, "play", str(path), *DELAY)

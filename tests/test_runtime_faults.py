@@ -221,13 +221,3 @@ def test_a_second_hub_at_the_same_address_refuses(hub):
     finally:
         second.stop()
         second.log_path.unlink(missing_ok=True)
-
-
-def test_two_live_nodes_of_one_name_do_not_fight(hub, spawn_node):
-    first = spawn_node(TALKER, name="talker")
-    first_pid = hub.wait_for_node("talker")["pid"]
-    second = spawn_node(TALKER, name="talker")
-    hub.wait_for(lambda g: [n["pid"] for n in g["nodes"]] == [second.pid])
-    first.wait_for_output("the name 'talker' was taken by another node", timeout=15)
-    assert [n["pid"] for n in hub.graph()["nodes"]] == [second.pid] != [first_pid]
-    assert hub.output().count("takes the name from pid") == 1, hub.output()

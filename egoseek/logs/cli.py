@@ -117,11 +117,15 @@ def _record(args: argparse.Namespace) -> int:
     stats = writer.stats
     if tty:
         print(file=sys.stderr)
-    print(
+    line = (
         f"wrote {path}: {stats.messages} msgs, {stats.bytes / 1e6:.1f} MB, "
-        f"{len(stats.topics)} topics",
-        file=sys.stderr,
+        f"{len(stats.topics)} topics"
     )
+    if recorder.dropped:
+        line += f"; {recorder.dropped} msgs dropped because the recorder fell behind"
+    if recorder.refused:
+        line += f"; {recorder.refused} malformed msgs not recorded"
+    print(line, file=sys.stderr)
     return _fail(recorder.error) if recorder.error else 0
 
 

@@ -15,9 +15,14 @@ from collections.abc import Callable
 from typing import Any
 
 from egoseek.messages import Header
+from egoseek.runtime.queues import QueuePolicy
 
 from .signals import stop_on_signals
 from .writer import LogWriter
+
+# A recorder should miss nothing: a deep queue rides out a slow disk or a busy core; past it the
+# oldest messages are dropped, counted and reported at the end (never the file's contents).
+RECORDER_QUEUE = QueuePolicy(keep_last=100_000, max_bytes=512 * 2**20)
 
 
 class Recorder:
@@ -36,8 +41,10 @@ class Recorder:
         self.started = time.monotonic()
         self.error: str | None = None
         self._stop = threading.Event()
-        for topic in self.topics or [None]:
-            node.subscribe_raw(topic, self._on_message)
+        self.subscriptions = [
+            node.subscribe_raw(topic, self._on_message, queue=RECORDER_QUEUE)
+            for topic in self.topics or [None]
+        ]
         self._flusher = threading.Thread(target=self._flush_loop, name="log-flush", daemon=True)
         self._flusher.start()
 
@@ -61,13 +68,26 @@ class Recorder:
                 self.node.shutdown()
                 return
 
+    @property
+    def dropped(self) -> int:
+        """Messages the recorder's queues dropped because it fell behind (not recorded)."""
+        return sum(sub.queue.dropped_overflow for sub in self.subscriptions)
+
+    @property
+    def refused(self) -> int:
+        """Malformed messages (bad header or topic) that were not recorded."""
+        return sum(sub.queue.dropped_bad for sub in self.subscriptions)
+
     def progress(self) -> str:
-        """One status line: messages, megabytes, topics, seconds."""
+        """One status line: messages, megabytes, topics, seconds (and drops, if any)."""
         stats = self.writer.stats
-        return (
+        line = (
             f"recording {self.writer.path}: {stats.messages} msgs, {stats.bytes / 1e6:.1f} MB, "
             f"{len(stats.topics)} topics, {time.monotonic() - self.started:.1f} s"
         )
+        if self.dropped:
+            line += f", {self.dropped} dropped (the recorder fell behind)"
+        return line
 
     def run(
         self,

@@ -239,7 +239,31 @@ def topic_info(args: argparse.Namespace) -> int:
         print(f"WARNING: publishers disagree on the type: {', '.join(info['types'])}")
     print(f"publishers ({len(info['publishers'])}): {', '.join(info['publishers'])}")
     print(f"subscribers ({len(info['subscribers'])}): {', '.join(info['subscribers'])}")
+    rows = [(name, q) for name, queues in info.get("queues", {}).items() for q in queues]
+    if rows:
+        print("queues (per subscription; counters are sent about once a second):")
+        width = max(len(name) for name, _ in rows)
+        for name, q in rows:
+            print(f"  {name:<{width}}  {queue_text(q)}")
     return 0
+
+
+def queue_text(q: dict) -> str:
+    """One subscription's queue for people: policy, counts, drops, age of the data."""
+    from .queues import QueuePolicy
+
+    try:
+        policy = QueuePolicy(**q["queue"]).describe()
+    except (KeyError, TypeError, ValueError):
+        policy = "?"
+    where = " (every topic)" if q.get("topic") == "*" else ""
+    age = q.get("age_s")
+    age_text = "" if age is None else f", age {age:.3f} s (max {q.get('max_age_s') or 0:.3f} s)"
+    return (
+        f"{policy}{where}: received {q.get('received', 0)}, delivered {q.get('delivered', 0)}, "
+        f"dropped {q.get('dropped', 0)} (queue full) + {q.get('dropped_bad', 0)} (bad), "
+        f"queued {q.get('queued', 0)}{age_text}"
+    )
 
 
 def _cli_node(address: HubAddress, verb: str):
@@ -300,7 +324,7 @@ def topic_hz(args: argparse.Namespace) -> int:
         arrivals.append(time.monotonic())
         total += 1
 
-    node.subscribe_raw(args.topic, on_message)
+    node.subscribe_raw(args.topic, on_message, queue=args.window + 1000)  # every arrival counts
     end = time.monotonic() + args.duration if args.duration else math.inf
     next_report = time.monotonic() + 1.0
     try:
@@ -353,9 +377,15 @@ def node_list(args: argparse.Namespace) -> int:
         _print_json({"nodes": nodes})
         return 0
     for n in nodes:
+        subscriptions = n.get("subscriptions", [])
+        full = sum(q.get("dropped", 0) for q in subscriptions)
+        bad = sum(q.get("dropped_bad", 0) for q in subscriptions)
+        bad += sum(n.get("dropped", {}).values())
+        bad += sum(s.get("bad_requests", 0) for s in n["services"].values())
+        drops = f"; dropped {full} (queues full), {bad} bad" if full or bad else ""
         print(
             f"{n['name']}  (pid {n['pid']} on {n['host']}): {len(n['publishes'])} pub, "
-            f"{len(n['subscribes'])} sub, {len(n['services'])} services"
+            f"{len(n['subscribes'])} sub, {len(n['services'])} services{drops}"
         )
     return 0
 

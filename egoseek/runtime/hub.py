@@ -20,6 +20,7 @@ import dataclasses
 import logging
 import os
 import signal
+import socket
 import sys
 import threading
 import time
@@ -31,11 +32,14 @@ import zmq
 
 from .address import AddressError, HubAddress, parse_hub_address
 from .registry import hub_ping
+from .registry_checks import BadRequest, check_request
 from .security import INSECURE_ENV, KEYS_ENV, Transport, ensure_private_directory
+from .topics import RateLimitedLog
 from .zap import HandshakeWatch, stop_gatekeeper
 
 log = logging.getLogger("egoseek.hub")
 PID_FILE = "hub.pid"
+MAX_REQUEST_BYTES = 4 * 2**20  # a registry request is a node's description: small
 
 
 @dataclasses.dataclass
@@ -44,6 +48,8 @@ class NodeRecord:
     last_seen: float
     identity: bytes | None = None  # the node's registry socket, for pushes
     peers_sent: list[str] | None = None  # the publisher endpoints it was last told
+    token: str = ""  # the owner's secret: only it may heartbeat, re-register or leave
+    stats: dict[str, Any] = dataclasses.field(default_factory=dict)  # its last counters
 
 
 class Hub:
@@ -63,9 +69,9 @@ class Hub:
         self.heartbeat_timeout = heartbeat_timeout
         self.nodes: dict[str, NodeRecord] = {}
         self.graph_changed = False  # set by bookkeeping; the loop then pushes new peer lists
-        # (name, pid) of nodes whose name a newer process took: refused, so two live nodes of
-        # one name do not replace each other at every heartbeat
-        self.superseded: dict[tuple[str, Any], Any] = {}
+        self.bad_requests = 0  # refused as malformed: counted, logged at most every 5 s a kind
+        self.problems = RateLimitedLog(log)
+        self.host = socket.gethostname()
         self._stopping = threading.Event()
         self._context = zmq.Context()
         if address.is_ipc:
@@ -106,60 +112,84 @@ class Hub:
 
     # -- the registry ---------------------------------------------------------------------
 
-    def handle(self, request: dict[str, Any], identity: bytes | None = None) -> dict[str, Any]:
-        """Answer one registry request (bookkeeping only: the caller does the sockets)."""
-        op = request.get("op")
+    def handle(self, request: Any, identity: bytes | None = None) -> dict[str, Any]:
+        """Answer one registry request (bookkeeping only: the caller does the sockets). A
+        request that does not have the registry's shape is refused, counted and logged."""
+        try:
+            op = check_request(request)
+        except BadRequest as exc:
+            self.bad_requests += 1
+            self.problems.warning("request", f"refused a bad registry request: {exc}")
+            return {"error": f"bad registry request: {exc}"}
         now = time.monotonic()
         if op == "heartbeat":
-            record = self.nodes.get(request.get("name"))
-            known = record is not None and record.info.get("pid") == request.get("pid")
-            if not known:
+            record = self.nodes.get(request["name"])
+            if record is None or not self._owner(record, request):
                 return {"known": False}
             record.last_seen = now
             record.identity = identity
+            if "stats" in request:
+                record.stats = request["stats"]
             record.peers_sent = self.peers(record.info)
             return {"known": True, "peers": record.peers_sent}
         if op == "register":
-            info = request.get("node") or {}
-            name = info.get("name")
-            if not name:
-                return {"error": "register without a node name"}
-            pid = info.get("pid")
-            if (name, pid) in self.superseded:
-                return {
-                    "error": f"the name {name!r} was taken by another node (pid "
-                    f"{self.superseded[name, pid]}); names must be unique: rename one "
-                    "(EGOSEEK_NODE_NAME, or the launch file)"
-                }
-            old = self.nodes.get(name)
-            if old is None:
-                log.info("node %r registered (pid %s)", name, pid)
-            elif old.info.get("pid") != pid:
-                self.superseded[name, old.info.get("pid")] = pid
-                log.warning(
-                    "node %r (pid %s) takes the name from pid %s (respawned, or two nodes "
-                    "share a name)",
-                    name,
-                    pid,
-                    old.info.get("pid"),
-                )
-            record = self.nodes[name] = NodeRecord(info, now, identity, self.peers(info))
-            self.graph_changed = True
-            return {"known": True, "peers": record.peers_sent}
+            return self._register(request, identity, now)
         if op == "unregister":
-            record = self.nodes.get(request.get("name"))
-            if record is not None and record.info.get("pid") == request.get("pid"):
+            record = self.nodes.get(request["name"])
+            if record is not None and self._owner(record, request):
                 del self.nodes[request["name"]]
                 self.graph_changed = True
                 log.info("node %r left", request["name"])
             return {}
         if op == "lookup":
-            return {"service": self.services().get(request.get("service"))}
+            return {"service": self.services().get(request["service"])}
         if op == "graph":
             return self.graph(now)
-        if op == "ping":
-            return {"pid": os.getpid(), "address": str(self.address)}
-        return {"error": f"unknown registry op {op!r}"}
+        return {"pid": os.getpid(), "address": str(self.address)}
+
+    @staticmethod
+    def _owner(record: NodeRecord, request: dict[str, Any]) -> bool:
+        return record.token == request["token"] and record.info.get("pid") == request["pid"]
+
+    def _register(self, request: dict, identity: bytes | None, now: float) -> dict[str, Any]:
+        """A name belongs to the process that registered it for as long as it lives: another
+        process asking for it is refused, unless the owner is gone (its heartbeats stopped, or
+        its pid on this machine no longer exists: a respawned node takes its name at once).
+        A node refused its name keeps asking, and gets it once the name is free again."""
+        info, token = request["node"], request["token"]
+        name, pid = info["name"], info["pid"]
+        old = self.nodes.get(name)
+        if old is not None and old.token != token:
+            if self._alive(old, now):
+                self.problems.warning(
+                    ("name", name, pid),
+                    f"refused node {name!r} (pid {pid} on {info.get('host') or '?'}): the name "
+                    f"belongs to pid {old.info.get('pid')} on {old.info.get('host') or '?'}",
+                )
+                return {
+                    "error": f"the name {name!r} belongs to a running node (pid "
+                    f"{old.info.get('pid')} on {old.info.get('host') or '?'}); names must be "
+                    "unique: rename one (EGOSEEK_NODE_NAME, or the launch file)"
+                }
+            log.info("node %r (pid %s) takes the name from pid %s, which is gone",
+                     name, pid, old.info.get("pid"))  # fmt: skip
+        elif old is None:
+            log.info("node %r registered (pid %s)", name, pid)
+        record = NodeRecord(info, now, identity, self.peers(info), token)
+        if old is not None and old.token == token:
+            record.stats = old.stats
+        self.nodes[name] = record
+        self.graph_changed = True
+        return {"known": True, "peers": record.peers_sent}
+
+    def _alive(self, record: NodeRecord, now: float) -> bool:
+        """Whether the owner of a name still runs: it heartbeats, and when it said it runs on
+        this machine, its pid exists."""
+        if now - record.last_seen > self.heartbeat_timeout:
+            return False
+        if record.info.get("host") == self.host:
+            return _alive(record.info["pid"])
+        return True
 
     def peers(self, info: dict[str, Any]) -> list[list[str]]:
         """``[endpoint, CURVE key]`` of the nodes that publish what ``info``'s node subscribes
@@ -183,8 +213,9 @@ class Hub:
 
     def graph(self, now: float) -> dict[str, Any]:
         nodes = [self._node_entry(name, r, now) for name, r in sorted(self.nodes.items())]
+        hub = {"address": str(self.address), "pid": os.getpid(), "bad_requests": self.bad_requests}
         return {
-            "hub": {"address": str(self.address), "pid": os.getpid()},
+            "hub": hub,
             "nodes": nodes,
             "topics": self._topics(),
             "services": dict(sorted(self.services().items())),
@@ -202,8 +233,13 @@ class Hub:
             "publishes": {t: v[0] for t, v in info.get("publishes", {}).items()},
             "subscribes": {t: v[0] for t, v in info.get("subscribes", {}).items()},
             "subscribes_all": bool(info.get("subscribes_all")),
-            "services": info.get("services", {}),
+            "services": {
+                service: {**spec, **record.stats.get("services", {}).get(service, {})}
+                for service, spec in info.get("services", {}).items()
+            },  # with each one's calls, bad_requests and failed
             "age_s": round(now - record.last_seen, 3),
+            "subscriptions": record.stats.get("subscriptions", []),  # queues and drops
+            "dropped": record.stats.get("dropped", {}),  # malformed messages
         }
 
     def _topics(self) -> dict[str, dict[str, Any]]:
@@ -219,8 +255,13 @@ class Hub:
                     if type_name != "*":
                         entry["types"].setdefault(type_name, schema_hash)
         everything = [n for n, r in sorted(self.nodes.items()) if r.info.get("subscribes_all")]
-        for entry in topics.values():
+        for topic, entry in topics.items():
             entry["subscribers"] += [n for n in everything if n not in entry["subscribers"]]
+            entry["queues"] = {  # each subscriber's queue counters ("*": one of every topic)
+                name: [q for q in self.nodes[name].stats.get("subscriptions", ())
+                       if q.get("topic") in (topic, "*")]
+                for name in entry["subscribers"]
+            }  # fmt: skip
             types = entry.pop("types")
             entry["types"] = list(types)
             entry["type"] = next(iter(types), "")
@@ -260,17 +301,31 @@ class Hub:
             self._close()
 
     def _serve_one(self) -> None:
-        identity, payload = self._registry.recv_multipart()[:2]
+        frames = self._registry.recv_multipart()
+        identity = frames[0]
+        if len(frames) != 2 or len(frames[1]) > MAX_REQUEST_BYTES:
+            self.bad_requests += 1
+            self.problems.warning(
+                "frames", f"refused a bad registry request: {len(frames) - 1} frame(s), "
+                f"{sum(map(len, frames[1:]))} bytes (a request is one msgpack map)",
+            )  # fmt: skip
+            return
         try:
-            request = msgpack.unpackb(payload, strict_map_key=False)
-            reply = (
-                self.handle(request, identity)
-                if isinstance(request, dict)
-                else {"error": "not a map"}
-            )
-            reply["id"] = request.get("id") if isinstance(request, dict) else None
-        except Exception as exc:  # a bad request must never take the hub down
-            reply = {"error": f"bad registry request ({exc})", "id": None}
+            request = msgpack.unpackb(frames[1])
+        except Exception as exc:  # msgpack raises many kinds
+            request = exc
+        if isinstance(request, Exception):
+            self.bad_requests += 1
+            self.problems.warning("msgpack", f"refused a bad registry request: {request}")
+            reply = {"error": f"bad registry request: not msgpack ({request})"}
+        else:
+            try:
+                reply = self.handle(request, identity)
+            except Exception:  # a bug of ours: log it, answer, keep serving
+                log.exception("registry request failed")
+                reply = {"error": "the hub failed to answer this request (see its log)"}
+        request_id = request.get("id") if isinstance(request, dict) else None
+        reply["id"] = request_id if type(request_id) is int else None
         self._registry.send_multipart([identity, msgpack.packb(reply)])
 
     def _push_peers(self) -> None:

@@ -9,17 +9,14 @@ so node code needs no locks. See docs/runtime.md for the graph model.
 
 from __future__ import annotations
 
-import atexit
 import itertools
 import logging
 import math
 import os
-import signal
+import secrets
 import socket
-import sys
 import threading
 import time
-import weakref
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -28,17 +25,20 @@ import zmq
 
 from egoseek.messages import Clock
 
-from .address import AddressError, parse_hub_address
-from .params import NodeConfig, ParamError, check_param
+from .address import parse_hub_address
+from .params import NodeConfig, check_param
+from .process import LIVE_NODES, configure_logging, install_signal_handlers
+from .queues import QueuePolicy, default_policy
+from .receiver import Receiver
 from .registry import HubUnavailable, RegistryClient, graph_info
 from .rosout import attach_rosout
-from .security import SecurityError, Transport
+from .security import Transport
 from .service import Client, ServiceServer
-from .topics import Dispatcher, Publisher, RawCallback, Subscription, recv_parts, send_parts
+from .topics import Publisher, RawCallback, Subscription, send_parts
 
 HEARTBEAT_PERIOD = 0.25  # s; also how soon a subscriber learns of a new publisher
 # (the hub drops a node after --heartbeat-timeout, 3 s, of silence)
-_LIVE_NODES: weakref.WeakSet[Node] = weakref.WeakSet()
+STATS_PERIOD = 1.0  # s between the counters sent with heartbeats (when they changed)
 
 
 class Timer:
@@ -68,9 +68,9 @@ class Node:
 
     ``environ`` is where the launcher's variables are read (default ``os.environ``):
     EGOSEEK_HUB, EGOSEEK_NODE_NAME (overrides ``name``), EGOSEEK_PARAMS, EGOSEEK_REMAP,
-    EGOSEEK_USE_SIM_TIME, and for tcp EGOSEEK_KEYS, EGOSEEK_INSECURE, EGOSEEK_BIND, EGOSEEK_HOST
-    (:mod:`egoseek.runtime.security`). ``handle_signals`` makes SIGINT/SIGTERM shut the node
-    down (only possible in the main thread).
+    EGOSEEK_USE_SIM_TIME, EGOSEEK_QUEUES, and for tcp EGOSEEK_KEYS, EGOSEEK_INSECURE,
+    EGOSEEK_BIND, EGOSEEK_HOST (:mod:`egoseek.runtime.security`). ``handle_signals`` makes
+    SIGINT/SIGTERM shut the node down (only possible in the main thread).
     """
 
     def __init__(
@@ -85,30 +85,26 @@ class Node:
         self.address = parse_hub_address(config.hub)
         self._params, self._remap = config.params, config.remap
         self.log = logging.getLogger(self.name)
-        _configure_logging()
+        configure_logging()
         self._hwm = config.hwm
         self._context = zmq.Context.instance()
         self.transport = Transport.from_environ(self.address, environ, self.log)
         self._registry = RegistryClient(self.address, self._context, self.transport)
-        self._registry.on_push = lambda push: self._follow_peers(_peer_keys(push))
+        self._registry.on_push = lambda push: self._receiver.follow(_peer_keys(push))
         self._pub, self.endpoint = self._bound_publisher()
         self._pub_lock = threading.Lock()
         self._sub = self._socket(zmq.SUB)
         # the hub's proxy: non-Node publishers
         self.transport.connect_hub(self._sub, self.address.subscribe)
-        # publishers the SUB is connected to, endpoint -> CURVE key ("" without CURVE), and
-        # what the hub last said (heartbeat thread)
-        self._peers: dict[str, str] = {}
-        self._wanted_peers: dict[str, str] = {}
-        # publishers not connected because their key is not authorized here, and the
-        # authorized/ version then: tried again when keys are added or removed
-        self._declined: dict[str, str] = {}
-        self._declined_version = 0
-        self._peers_lock = threading.Lock()
-        # The SUB socket is used by spin_once (which holds this lock throughout) and, when no
-        # spin is under way, by the heartbeat thread to connect new publishers at once.
-        self._sub_lock = threading.RLock()
-        self._dispatcher = Dispatcher(self.log)
+        self._stopping = threading.Event()
+        self._receiver = Receiver(
+            self._sub, self.transport, self.log, self._stopping, self._wake_spin, self.name
+        )
+        self._queue_overrides = {
+            self.resolve(topic): QueuePolicy.parse(policy)
+            for topic, policy in config.queues.items()
+        }
+        self._token = secrets.token_hex(16)  # proves to the hub that this node owns its name
         self._servers: dict[zmq.Socket, ServiceServer] = {}
         self._clients: list[Client] = []
         self._timers: list[Timer] = []
@@ -122,7 +118,6 @@ class Node:
         self._poller = zmq.Poller()
         self._poller.register(self._sub, zmq.POLLIN)
         self._poller.register(self._wake_r, zmq.POLLIN)
-        self._stopping = threading.Event()
         self._closed = False
         self._spinning = False
         self._sim_now = 0.0
@@ -135,9 +130,9 @@ class Node:
         )
         self._heartbeat.start()
         self._rosout = attach_rosout(self) if config.rosout else None  # the launcher's nodes
-        _LIVE_NODES.add(self)
+        LIVE_NODES.add(self)
         if handle_signals and threading.current_thread() is threading.main_thread():
-            _install_signal_handlers()
+            install_signal_handlers()
 
     def _socket(self, kind: int) -> zmq.Socket:
         sock = self._context.socket(kind)
@@ -193,34 +188,51 @@ class Node:
         self._send([topic.encode(), header.pack(), body, *frames])
 
     def subscribe(
-        self, topic: str, msg_type: type, callback: Callable[[Any], None]
+        self, topic: str, msg_type: type, callback: Callable[[Any], None], queue: Any = None
     ) -> Subscription:
-        """Call ``callback(msg)`` in spin()'s thread for each ``msg_type`` message on ``topic``."""
+        """Call ``callback(msg)`` in spin()'s thread for each ``msg_type`` message on ``topic``.
+
+        ``queue`` is the subscription's queue policy (:class:`QueuePolicy`, ``"latest"``, a
+        number of messages, or ``{"keep_last": N, "max_bytes": SIZE}``); the default is the
+        message type's (``latest`` for DepthImage, else keep_last 10), and a launch file's
+        ``queues:`` (EGOSEEK_QUEUES) overrides both."""
         topic = self.resolve(topic)
-        sub = Subscription(topic, msg_type, callback)
-        key = topic.encode()
-        with self._dispatcher.lock:
-            self._dispatcher.typed.setdefault(key, []).append(sub)
-        with self._sub_lock:
-            self._sub.setsockopt(zmq.SUBSCRIBE, key)
+        sub = Subscription(topic, msg_type, callback, self._policy(topic, msg_type, queue))
+        self._receiver.add(sub, topic.encode())
         self._note("subscribes", topic, msg_type)
         return sub
 
-    def subscribe_raw(self, topic: str | None, callback: RawCallback) -> None:
+    def subscribe_raw(
+        self, topic: str | None, callback: RawCallback, queue: Any = None
+    ) -> Subscription:
         """``callback(topic, header, body, frames)`` for every message on ``topic`` (``None``:
         every topic), undecoded: ``header`` is a codec Header, ``body`` and ``frames`` are
-        memoryviews valid during the call (``bytes(...)`` them to keep). The recorder uses it."""
-        key = b"" if topic is None else self.resolve(topic).encode()
-        with self._dispatcher.lock:
-            self._dispatcher.raw.setdefault(key, []).append(callback)
-        with self._sub_lock:
-            self._sub.setsockopt(zmq.SUBSCRIBE, key)
+        memoryviews valid during the call (``bytes(...)`` them to keep). The recorder uses it.
+        ``queue`` as for :meth:`subscribe` (default keep_last 10)."""
+        resolved = None if topic is None else self.resolve(topic)
+        sub = Subscription(resolved, None, callback, self._policy(resolved, None, queue))
+        self._receiver.add(sub, b"" if resolved is None else resolved.encode())
         with self._info_lock:
-            if topic is None:
+            if resolved is None:
                 self._subscribes_all = True
             else:
-                self._subscribes.setdefault(key.decode(), ["*", ""])
+                self._subscribes.setdefault(resolved, ["*", ""])
         self._registry_wake.set()
+        return sub
+
+    def _policy(self, topic: str | None, msg_type: type | None, queue: Any) -> QueuePolicy:
+        override = self._queue_overrides.get(topic or "*")
+        if override is not None:
+            return override
+        return QueuePolicy.parse(queue, default_policy(msg_type))
+
+    def stats(self) -> dict[str, Any]:
+        """Counters of every subscription's queue, of dropped malformed messages and of each
+        service: what ``egoseek node list --json`` shows."""
+        return {
+            **self._receiver.stats(),
+            "services": {s.name: s.stats() for s in list(self._servers.values())},
+        }
 
     def _note(self, role: str, topic: str, msg_type: type) -> None:
         with self._info_lock:
@@ -287,55 +299,32 @@ class Node:
         return True
 
     def spin_once(self, timeout: float = 0.0) -> None:
-        """Wait up to ``timeout`` s for work, do what is ready, run due timers."""
-        with self._sub_lock:
-            self._spin_once(timeout)
-
-    def _spin_once(self, timeout: float) -> None:
-        if self._wanted_peers is not self._peers:
-            self._connect_peers()
-        timers = [t for t in self._timers if not t.cancelled] if self._timers else ()
-        wall_due = [t.next_due for t in timers if not t.sim and t.next_due is not None]
-        if wall_due:
-            timeout = min(timeout, max(0.0, min(wall_due) - time.monotonic()))
-        for sock, _ in self._poller.poll(math.ceil(timeout * 1000)):
-            if sock is self._sub:
-                self._drain_topics()
-            elif sock == self._wake_r:
-                _drain_pipe(self._wake_r)
-            else:
-                self._servers[sock].serve()
+        """Wait up to ``timeout`` s for work, do what is ready, run due timers. The wait holds
+        the SUB socket; callbacks run without it (the guard thread's chance to drain it)."""
+        receiver, ready = self._receiver, []
+        with receiver.lock:
+            if receiver.peers_changed:
+                receiver.connect_peers()
+            timers = [t for t in self._timers if not t.cancelled] if self._timers else ()
+            wall_due = [t.next_due for t in timers if not t.sim and t.next_due is not None]
+            if wall_due:
+                timeout = min(timeout, max(0.0, min(wall_due) - time.monotonic()))
+            if receiver.inbox.pending:
+                timeout = 0.0
+            for sock, _ in self._poller.poll(math.ceil(timeout * 1000)):
+                if sock is self._sub:
+                    receiver.drain()
+                elif sock == self._wake_r:
+                    _drain_pipe(self._wake_r)
+                else:
+                    ready.append(self._servers[sock])
+        for server in ready:
+            receiver.run_user(server.serve)
+        receiver.deliver_queued()
         if timers:
             wall, sim = time.monotonic(), self.now()
             for timer in timers:
-                timer.run_if_due(sim if timer.sim else wall)
-
-    def _connect_peers(self) -> None:
-        """Follow the hub's list of publishers (caller holds ``_sub_lock``)."""
-        with self._peers_lock:
-            wanted = self._wanted_peers
-        connected = self._peers.items() - self._declined.items()
-        for endpoint, _ in connected - wanted.items():
-            try:
-                self._sub.disconnect(endpoint)
-            except zmq.ZMQError:
-                pass  # already gone
-        declined, version = {}, self.transport.authorized_version()
-        for endpoint, key in wanted.items() - connected:
-            try:
-                self.transport.connect(self._sub, endpoint, key)
-            except SecurityError as exc:
-                declined[endpoint] = key
-                self._dispatcher.problems.warning(("peer", endpoint), str(exc))
-        self._declined, self._declined_version = declined, version
-        self._peers = wanted  # the same object: spin_once sees nothing new until the hub speaks
-
-    def _drain_topics(self, batch: int = 100) -> None:
-        sub, dispatch = self._sub, self._dispatcher.dispatch
-        for _ in range(batch):  # bounded, so timers and services are not starved
-            dispatch(recv_parts(sub))
-            if not sub.get(zmq.EVENTS) & zmq.POLLIN:  # cheaper than a NOBLOCK recv raising Again
-                return
+                receiver.run_user(timer.run_if_due, sim if timer.sim else wall)
 
     def shutdown(self) -> None:
         """Ask spin() to return (safe from any thread and from signal handlers)."""
@@ -355,8 +344,11 @@ class Node:
         self._stopping.set()
         self._registry_wake.set()
         self._heartbeat.join(timeout=2.0)
+        self._receiver.close()
         try:
-            self._registry.request("unregister", timeout=0.3, name=self.name, pid=os.getpid())
+            self._registry.request(
+                "unregister", timeout=0.3, name=self.name, pid=os.getpid(), token=self._token
+            )
         except (HubUnavailable, RuntimeError):
             pass  # the hub will drop us when our heartbeats stop
         for client in self._clients:
@@ -370,7 +362,7 @@ class Node:
             Path(self.endpoint[len("ipc://") :]).unlink(missing_ok=True)
         os.close(self._wake_r)
         os.close(self._wake_w)
-        _LIVE_NODES.discard(self)
+        LIVE_NODES.discard(self)
 
     def __enter__(self) -> Node:
         return self
@@ -402,30 +394,49 @@ class Node:
     def _heartbeat_loop(self) -> None:
         """Register, then heartbeat; register again whenever the hub does not know us
         (it was restarted) or our publications/subscriptions/services changed."""
-        registered, warned = False, False
+        registered, warned = False, ""
+        stats_due, last_stats = 0.0, None
         while not self._stopping.is_set():
             changed = self._registry_wake.is_set()
             self._registry_wake.clear()
             try:
                 if changed or not registered:
-                    reply = self._registry.request("register", node=self.describe())
+                    reply = self._registry.request(
+                        "register", node=self.describe(), token=self._token
+                    )
                     registered = True
                 else:
-                    reply = self._registry.request("heartbeat", name=self.name, pid=os.getpid())
-                    registered = reply["known"]
+                    extra = {}
+                    if time.monotonic() >= stats_due:
+                        stats = self.stats()
+                        if stats != last_stats:
+                            extra["stats"] = last_stats = stats
+                        stats_due = time.monotonic() + STATS_PERIOD
+                    reply = self._registry.request(
+                        "heartbeat", name=self.name, pid=os.getpid(), token=self._token, **extra
+                    )
+                    registered = reply.get("known") is True
                     if not registered:
+                        last_stats = None  # a new hub has none of them
                         continue  # re-register right away
-                self._follow_peers(_peer_keys(reply))
+                self._receiver.follow(_peer_keys(reply))
                 if warned:
-                    self.log.info("hub at %s is back", self.address)
-                    warned = False
-            except (HubUnavailable, RuntimeError) as exc:
+                    self.log.info(
+                        "hub at %s is back" if warned == "hub" else "registered as %r at last",
+                        self.address if warned == "hub" else self.name,
+                    )
+                    warned = ""
+            except HubUnavailable as exc:
                 registered = False
                 if not warned:
                     self.log.warning("%s; will keep trying", exc)
-                    warned = True
-            if self._wanted_peers is not self._peers:
-                self._follow_peers(self._wanted_peers)  # a connect that had to wait for spin
+                    warned = "hub"
+            except RuntimeError as exc:  # the hub refused us (a name another node owns)
+                registered = False
+                if warned != "refused":
+                    self.log.warning("%s; will keep trying", exc)
+                    warned = "refused"
+            self._receiver.retry_follow()  # a connect that had to wait for the spin thread
             deadline = time.monotonic() + HEARTBEAT_PERIOD
             while not self._registry_wake.is_set():  # meanwhile, take the hub's pushes
                 remaining = deadline - time.monotonic()
@@ -433,37 +444,25 @@ class Node:
                     break
                 self._registry.listen(min(remaining, 0.05))
 
-    def _follow_peers(self, peers: dict[str, str]) -> None:
-        """Connect to the hub's list of publishers: now, if no spin is under way, else at the
-        start of the next spin_once (the SUB socket must not be used by two threads at once)."""
-        with self._peers_lock:
-            if peers != self._wanted_peers or self._declined_may_pass():
-                self._wanted_peers = dict(peers)  # a new object: the SUB socket follows it
-        if self._closed:
-            return
-        if self._sub_lock.acquire(blocking=False):
-            try:
-                if self._wanted_peers is not self._peers and not self._closed:
-                    self._connect_peers()
-            finally:
-                self._sub_lock.release()
-            return
+    def _wake_spin(self) -> None:
         try:
             os.write(self._wake_w, b"p")
         except (BlockingIOError, OSError):
             pass
 
-    def _declined_may_pass(self) -> bool:
-        """Whether a publisher declined for its key should be tried again: keys were added to
-        or removed from authorized/ since."""
-        return bool(self._declined) and (
-            self.transport.authorized_version() != self._declined_version
-        )
-
 
 def _peer_keys(reply: dict) -> dict[str, str]:
-    """The hub's ``peers``, ``[[endpoint, key], ...]``, as ``{endpoint: key}``."""
-    return {str(endpoint): str(key) for endpoint, key in reply.get("peers", ())}
+    """The hub's ``peers``, ``[[endpoint, CURVE key], ...]``, as ``{endpoint: key}`` (the key
+    is "" without CURVE); an entry that is not an endpoint and a key is left out."""
+    peers = reply.get("peers")
+    if not isinstance(peers, list):
+        return {}
+    return {
+        p[0]: p[1]
+        for p in peers
+        if isinstance(p, list) and len(p) == 2 and all(type(x) is str for x in p)
+        and p[0].startswith(("ipc://", "tcp://"))
+    }  # fmt: skip
 
 
 def _drain_pipe(fd: int) -> None:
@@ -471,79 +470,3 @@ def _drain_pipe(fd: int) -> None:
         os.read(fd, 4096)
     except BlockingIOError:
         pass
-
-
-def _configure_logging() -> None:
-    """Log to stderr, once per process, unless the program configured logging itself; a
-    configuration error (a bad parameter or address) ends the process with one line, exit 2."""
-    root = logging.getLogger()
-    if not root.handlers:
-        level = os.environ.get("EGOSEEK_LOG_LEVEL", "INFO").upper()
-        handler = logging.StreamHandler()
-        handler.setFormatter(_NodeFormatter(os.environ.get("EGOSEEK_NODE_NAME", "")))
-        logging.basicConfig(level=level, handlers=[handler])
-    if sys.excepthook is sys.__excepthook__:
-        sys.excepthook = _config_error_hook
-
-
-class _NodeFormatter(logging.Formatter):
-    """``LEVEL [logger] message``, leaving out the logger's name when it is the node's own: the
-    launcher already prefixes each line with the node's name."""
-
-    def __init__(self, node_name: str) -> None:
-        super().__init__()
-        self.node_name = node_name
-
-    def format(self, record: logging.LogRecord) -> str:
-        text = super().format(record)
-        if record.name == self.node_name:
-            return f"{record.levelname} {text}"
-        return f"{record.levelname} [{record.name}] {text}"
-
-
-def _config_error_hook(kind: type, error: BaseException, tb: Any) -> None:
-    if issubclass(kind, (ParamError, AddressError)):
-        print(f"error: {error}", file=sys.stderr)
-        sys.stderr.flush()
-        _close_live_nodes()
-        os._exit(2)  # no traceback: the message says what to fix
-    sys.__excepthook__(kind, error, tb)
-
-
-@atexit.register
-def _close_live_nodes() -> None:
-    """A program that never called close() still leaves the hub (and its sockets) cleanly."""
-    for node in list(_LIVE_NODES):
-        node.close()
-
-
-_signals_installed = False
-
-
-def _install_signal_handlers() -> None:
-    """SIGINT/SIGTERM shut every node of this process down. A node inside spin() returns from
-    it; a program that loops by itself (no spin) gets Python's usual KeyboardInterrupt, or
-    SystemExit(0) for SIGTERM, after its nodes were asked to stop. Signals after the first
-    are ignored, so they cannot cut a node's clean-up short (a killed launcher sends two: the
-    kernel's death signal and its guardian's); the launcher's SIGKILL still bounds a hung one."""
-    global _signals_installed
-    if _signals_installed:
-        return
-    _signals_installed = True
-    stopping = False
-
-    def on_signal(signum: int, frame: object) -> None:
-        nonlocal stopping
-        if stopping:
-            return
-        stopping = True
-        nodes = list(_LIVE_NODES)
-        for node in nodes:
-            node.shutdown()
-        if not any(node._spinning for node in nodes):
-            if signum == signal.SIGINT:
-                raise KeyboardInterrupt
-            raise SystemExit(0)
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)

@@ -14,6 +14,7 @@ NAME_ENV = "EGOSEEK_NODE_NAME"
 SIM_TIME_ENV = "EGOSEEK_USE_SIM_TIME"
 HWM_ENV = "EGOSEEK_HWM"  # messages queued per socket before new ones are dropped
 ROSOUT_ENV = "EGOSEEK_ROSOUT"  # 1: log records also go out on `rosout` (the launcher sets it)
+QUEUES_ENV = "EGOSEEK_QUEUES"  # JSON {topic: queue policy}: overrides of subscription queues
 
 
 class ParamError(TypeError):
@@ -34,6 +35,7 @@ class NodeConfig:
     use_sim_time: bool
     hwm: int = 1000
     rosout: bool = False
+    queues: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     @classmethod
     def from_environ(cls, environ: Mapping[str, str] | None = None) -> NodeConfig:
@@ -50,6 +52,7 @@ class NodeConfig:
             use_sim_time=env.get(SIM_TIME_ENV, "").strip().lower() in ("1", "true", "yes", "on"),
             hwm=_positive_int(env, HWM_ENV, 1000),
             rosout=env.get(ROSOUT_ENV, "").strip().lower() in ("1", "true", "yes", "on"),
+            queues=_json_object(env, QUEUES_ENV),
         )
 
 

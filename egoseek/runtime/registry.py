@@ -120,8 +120,8 @@ class RegistryClient:
                 raise self._unanswered() from None
             deadline_ms = int(timeout * 1000)
             while sock.poll(deadline_ms, zmq.POLLIN):
-                reply = msgpack.unpackb(sock.recv(), strict_map_key=False)
-                if self._pushed(reply):
+                reply = _unpack(sock.recv())
+                if reply is None or self._pushed(reply):
                     continue
                 if reply.get("id") == request_id:
                     if "error" in reply:
@@ -136,7 +136,9 @@ class RegistryClient:
             sock = self._socket
             if sock is not None and sock.poll(int(timeout * 1000), zmq.POLLIN):
                 while sock.poll(0, zmq.POLLIN):
-                    self._pushed(msgpack.unpackb(sock.recv(), strict_map_key=False))
+                    message = _unpack(sock.recv())
+                    if message is not None:
+                        self._pushed(message)
                 return
         if sock is None:
             time.sleep(timeout)
@@ -151,6 +153,15 @@ class RegistryClient:
     def close(self) -> None:
         with self._lock:
             self._reset()
+
+
+def _unpack(data: bytes) -> dict | None:
+    """A reply or push from the hub; None for anything that is not a msgpack map."""
+    try:
+        message = msgpack.unpackb(data, strict_map_key=False)
+    except Exception:  # msgpack raises many kinds
+        return None
+    return message if isinstance(message, dict) else None
 
 
 def hub_ping(

@@ -26,8 +26,10 @@ from egoseek.messages import DecodeError, Message, from_frames, to_frames
 
 from .registry import HubUnavailable, RegistryClient
 from .security import SecurityError, Transport
+from .topics import RateLimitedLog
 
 OK, ERROR = b"ok", b"error"
+MAX_REQUEST_ID = 64  # bytes; egoseek clients send 8
 
 
 class ServiceError(RuntimeError):
@@ -61,6 +63,8 @@ class ServiceServer:
         self.endpoint = transport.bind(self.socket, f"srv-{unique}")
         self.key = transport.public_key
         self._seq = itertools.count()
+        self.problems = RateLimitedLog(log)
+        self.calls = self.bad_requests = self.failed = 0
 
     def spec(self) -> dict[str, str]:
         """What the hub records for this service."""
@@ -74,38 +78,56 @@ class ServiceServer:
         }
 
     def serve(self) -> None:
-        """Answer one waiting request; a bad request or a failing handler gets an error reply."""
+        """Answer one waiting request; a bad request or a failing handler gets an error reply.
+
+        A malformed request (too few frames, a request id that is not 8 bytes) gets no reply,
+        since it cannot be routed back to a caller that would understand one; a request that
+        does not decode as the request type gets ``error``. Both are counted and logged at
+        most every 5 s per kind."""
         frames = self.socket.recv_multipart(copy=False)
-        if len(frames) < 5 or frames[1].bytes != b"":
-            self.log.warning(
-                "service %r: dropped a malformed request (%d frames)", self.name, len(frames)
+        if len(frames) < 5 or frames[1].bytes != b"" or len(frames[2].bytes) > MAX_REQUEST_ID:
+            self.bad_requests += 1
+            self.problems.warning(
+                "frames",
+                f"service {self.name!r}: dropped a malformed request ({len(frames)} frames; "
+                "a request is [b'', request id, header, body, *arrays])",
             )
             return
         route = [frames[0].bytes, b"", frames[2].bytes]
+        self.calls += 1
         try:
             _, request = from_frames(frames[3:], self.request_type)
         except DecodeError as exc:
-            self._error(route, f"bad request: {exc}")
+            self.bad_requests += 1
+            self._error(route, f"bad request: {exc}", "request")
             return
         try:
             reply = self.handler(request)
         except Exception as exc:  # the server node survives its handler's failures
-            self.log.exception("service %r: handler failed", self.name)
-            self._error(route, f"handler raised {type(exc).__name__}: {exc}")
+            self.failed += 1
+            text = f"handler raised {type(exc).__name__}: {exc}"
+            self.problems.warning("handler", f"service {self.name!r}: {text}", exc_info=True)
+            self.socket.send_multipart([*route, ERROR, text.encode()])
             return
         if not isinstance(reply, self.reply_type):
+            self.failed += 1
             self._error(
                 route,
                 f"handler returned {type(reply).__name__}, expected {self.reply_type.TYPE}",
+                "reply",
             )
             return
         self.socket.send_multipart(
             [*route, OK, *to_frames(reply, next(self._seq), self.sender)], copy=False
         )
 
-    def _error(self, route: list[bytes], text: str) -> None:
-        self.log.warning("service %r: %s", self.name, text)
+    def _error(self, route: list[bytes], text: str, kind: str) -> None:
+        self.problems.warning(kind, f"service {self.name!r}: {text}")
         self.socket.send_multipart([*route, ERROR, text.encode()])
+
+    def stats(self) -> dict[str, int]:
+        """Requests answered, refused as malformed or undecodable, and failed in the handler."""
+        return {"calls": self.calls, "bad_requests": self.bad_requests, "failed": self.failed}
 
     def close(self) -> None:
         self.socket.close(linger=0)

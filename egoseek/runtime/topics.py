@@ -8,7 +8,6 @@ ones); receiving uses ``copy=False`` so big arrays become numpy views on ZeroMQ'
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import logging
 import threading
@@ -21,6 +20,8 @@ import zmq
 
 from egoseek.messages import DecodeError, Header, Message, check_header
 from egoseek.messages.codec import decode, encode
+
+from .queues import QueuePolicy, SubscriptionQueue, default_policy
 
 RawCallback = Callable[[str, Header, memoryview, list], None]
 _SNDMORE = int(zmq.SNDMORE)  # a plain int: enum arithmetic costs a microsecond a part
@@ -47,16 +48,26 @@ def recv_parts(sock: zmq.Socket) -> list:
 
 
 class RateLimitedLog:
-    """Logs the first of a kind of problem at once, then at most once per ``period`` seconds."""
+    """Logs the first of a kind of problem at once, then at most once per ``period`` seconds.
 
-    def __init__(self, log: logging.Logger, period: float = 5.0) -> None:
-        self.log, self.period = log, period
+    Keys name the kind of problem (topic, field, type); since a sender chooses what it sends,
+    at most ``max_keys`` new kinds are logged per period, and the rest are summed into one
+    line, so a flood of distinct bad messages cannot flood the log either.
+    """
+
+    def __init__(self, log: logging.Logger, period: float = 5.0, max_keys: int = 20) -> None:
+        self.log, self.period, self.max_keys = log, period, max_keys
         self._last: dict[Any, float] = {}
         self._suppressed: dict[Any, int] = {}
 
     def warning(self, key: Any, text: str, exc_info: bool = False) -> None:
         now = time.monotonic()
         last = self._last.get(key)
+        if last is None and len(self._last) >= self.max_keys:
+            self._forget(now)
+            if len(self._last) >= self.max_keys:
+                key, text = "(other kinds)", "dropped more bad messages of other kinds"
+                last = self._last.get(key)
         if last is not None and now - last < self.period:
             self._suppressed[key] = self._suppressed.get(key, 0) + 1
             return
@@ -64,6 +75,11 @@ class RateLimitedLog:
         self._last[key] = now
         more = f" ({count} more like it in the last {now - last:.0f} s)" if count else ""
         self.log.warning("%s%s", text, more, exc_info=exc_info)
+
+    def _forget(self, now: float) -> None:
+        for key, when in list(self._last.items()):
+            if now - when >= self.period and not self._suppressed.get(key):
+                del self._last[key]
 
 
 class Publisher:
@@ -94,129 +110,138 @@ class Publisher:
         self._send([self._topic_frame, header, body, *frames])
 
 
-@dataclasses.dataclass
 class Subscription:
-    """One typed callback on one topic."""
+    """One callback on one topic, with its own bounded queue (:mod:`egoseek.runtime.queues`).
 
-    topic: str
-    msg_type: type
-    callback: Callable[[Any], None]
+    ``msg_type`` None is a raw subscription: ``callback(topic, header, body, frames)`` gets the
+    message undecoded (``topic`` None in :meth:`Node.subscribe_raw` is every topic)."""
 
-    def __post_init__(self) -> None:
-        # A header from an egoseek publisher of msg_type starts with exactly these bytes
-        # (msgpack keeps the map's order: type, hash, seq, stamp, sender), so the common case
-        # is checked without unpacking it.
-        self.header_prefix = (
-            b"\x85"
-            + msgpack.packb("type")
-            + msgpack.packb(self.msg_type.TYPE)
-            + msgpack.packb("hash")
-            + msgpack.packb(self.msg_type.SCHEMA_HASH)
-        )
+    def __init__(
+        self,
+        topic: str | None,
+        msg_type: type | None,
+        callback: Callable[..., None],
+        policy: QueuePolicy | None = None,
+    ) -> None:
+        self.topic, self.msg_type, self.callback = topic, msg_type, callback
+        self.queue = SubscriptionQueue(policy or default_policy(msg_type))
+
+    def stats(self) -> dict[str, Any]:
+        """The queue's counters, with the topic and the type (``*`` for raw)."""
+        type_name = self.msg_type.TYPE if self.msg_type is not None else "*"
+        return {"topic": self.topic if self.topic is not None else "*", "type": type_name,
+                **self.queue.stats()}  # fmt: skip
+
+
+MAX_TOPIC_LEN = 256
+
+
+def topic_name(frame: bytes) -> str:
+    """The topic frame as a name; ValueError when it is not one (not UTF-8, spaces, too long)."""
+    if len(frame) > MAX_TOPIC_LEN:
+        raise ValueError(f"a topic frame of {len(frame)} bytes is not a topic name")
+    try:
+        name = frame.decode()
+    except UnicodeDecodeError:
+        raise ValueError(f"topic {frame[:40]!r} is not UTF-8 text") from None
+    if not name or not name.isprintable() or any(c.isspace() for c in name):
+        raise ValueError(f"topic {name[:40]!r} is not a topic name (empty, spaces or control)")
+    return name
 
 
 class Dispatcher:
-    """Turns received multiparts into callbacks; survives every kind of bad message."""
+    """Checks and decodes received messages and calls their subscriptions; survives every
+    kind of bad message: each is dropped with one rate-limited log line and counted (the
+    subscription's ``dropped_bad``)."""
 
     def __init__(self, log: logging.Logger) -> None:
         self.typed: dict[bytes, list[Subscription]] = {}
-        self.raw: dict[bytes, list[RawCallback]] = {}  # b"" = every topic
+        self.raw: dict[bytes, list[Subscription]] = {}  # b"" = every topic
         self.problems = RateLimitedLog(log)
         self.log = log
         self.lock = threading.Lock()  # callbacks may be added from another thread
 
     def dispatch(self, frames: list) -> None:
-        """``frames`` as :func:`recv_parts` returns them: bytes, bytes, bytes, then Frames."""
+        """Deliver one multipart straight away to every subscription of its topic (no queue:
+        a test or a benchmark's direct path). ``frames`` as :func:`recv_parts` returns them."""
         if len(frames) < 3:
-            self.problems.warning(
-                ("frames", len(frames)),
-                f"dropped a malformed message: {len(frames)} frame(s), need topic, header, body",
-            )
+            self.malformed(len(frames))
             return
-        topic_frame = frames[0]
-        typed = self.typed.get(topic_frame)
-        raw = self.raw.get(topic_frame, []) + self.raw.get(b"", []) if self.raw else ()
-        if typed and not raw and len(typed) == 1:  # the common case, made short
-            sub = typed[0]
-            if frames[1].startswith(sub.header_prefix):
-                self._decode_and_call(sub, frames, topic_frame)
-                return
-        if not typed and not raw:
-            return  # a prefix match of a longer topic name
-        topic = topic_frame.decode(errors="replace")
-        header = self._header(topic, frames[1])
-        if header is None:
-            return
-        for sub in typed or ():
-            self._deliver(sub, topic, header, frames)
-        for callback in raw:
-            self._call(
-                topic,
-                callback,
-                topic,
-                _header_object(header),
-                memoryview(frames[2]),
-                [f.buffer for f in frames[3:]],
-            )
+        subs = self.typed.get(frames[0], []) + self.raw.get(frames[0], []) + self.raw.get(b"", [])
+        for sub in subs:
+            prepared = self.prepare(sub, frames)
+            if prepared is not None:
+                self.call(sub, prepared[0])
 
-    def _header(self, topic: str, frame: bytes) -> dict | None:
-        try:
-            header = msgpack.unpackb(frame)
-            if isinstance(header, dict) and "type" in header and "hash" in header:
-                return header
-        except Exception:
-            pass
+    def malformed(self, count: int) -> None:
         self.problems.warning(
-            (topic, "header"),
-            f"dropped a malformed message on {topic!r}: the header frame is not an egoseek "
-            "header (is the sender an egoseek node?)",
+            ("frames", min(count, 3)),
+            f"dropped a malformed message: {count} frame(s), need topic, header and body",
         )
-        return None
 
-    def _deliver(self, sub: Subscription, topic: str, header: dict, frames: list) -> None:
+    def prepare(self, sub: Subscription, frames: list) -> tuple[tuple, float] | None:
+        """Check and decode one received multipart for ``sub``: ``(callback arguments, the
+        sender's stamp)``, or None after counting and logging why it was dropped. Done when
+        a message arrives, before it is queued, so a bad message never takes a good one's
+        place in a queue."""
+        try:
+            header = Header.unpack(frames[1])
+        except DecodeError as exc:
+            sub.queue.dropped_bad += 1
+            self.problems.warning(
+                (sub.topic, "header"),
+                f"dropped a malformed message on {_shown(frames[0])}: the header frame is not an "
+                f"egoseek header ({str(exc).removeprefix('malformed header frame: ')}); is the "
+                "sender an egoseek node?",
+            )
+            return None
+        if sub.msg_type is None:
+            return self._prepare_raw(sub, frames, header)
         cls = sub.msg_type
-        if header["type"] != cls.TYPE or header["hash"] != cls.SCHEMA_HASH:
+        if header.type != cls.TYPE or header.hash != cls.SCHEMA_HASH:
+            sub.queue.dropped_bad += 1
             try:
-                check_header(_header_object(header), cls)
+                check_header(header, cls)
             except DecodeError as exc:
                 self.problems.warning(
-                    (topic, "type", header["type"], header["hash"]),
-                    f"dropped a message on {topic!r}: {exc}",
+                    (sub.topic, "type", header.type, header.hash),
+                    f"dropped a message on {sub.topic!r}: {exc}",
                 )
-            return
-        self._decode_and_call(sub, frames, topic.encode(), header.get("sender"))
-
-    def _decode_and_call(
-        self, sub: Subscription, frames: list, topic_frame: bytes, sender: str | None = None
-    ) -> None:
+            return None
         try:
-            msg = decode(sub.msg_type, frames[2], frames[3:])
+            msg = decode(cls, frames[2], frames[3:])
         except DecodeError as exc:
-            topic = topic_frame.decode(errors="replace")
-            if sender is None:
-                sender = (self._header(topic, frames[1]) or {}).get("sender")
+            sub.queue.dropped_bad += 1
             self.problems.warning(
-                (topic, "body"), f"dropped a message on {topic!r} from {sender or 'unknown'}: {exc}"
+                (sub.topic, "body"),
+                f"dropped a message on {sub.topic!r} from {header.sender or 'unknown'}: {exc}",
             )
-            return
+            return None
+        return (msg,), header.stamp
+
+    def _prepare_raw(self, sub: Subscription, frames: list, header: Header) -> tuple | None:
         try:
-            sub.callback(msg)
-        except Exception:  # a failing callback must not stop the node receiving
-            topic = topic_frame.decode(errors="replace")
-            self.problems.warning((topic, "callback"), f"callback for {topic!r} raised", True)
+            topic = topic_name(frames[0])
+        except ValueError as exc:
+            sub.queue.dropped_bad += 1
+            self.problems.warning(("topic", sub.topic), f"dropped a message: {exc}")
+            return None
+        body, arrays = memoryview(frames[2]), [_buffer(f) for f in frames[3:]]
+        return (topic, header, body, arrays), header.stamp
 
-    def _call(self, topic: str, callback: Callable, *args: Any) -> None:
+    def call(self, sub: Subscription, args: tuple) -> None:
+        """``sub``'s callback with prepared arguments; an exception is logged, not raised."""
         try:
-            callback(*args)
+            sub.callback(*args)
         except Exception:  # a failing callback must not stop the node receiving
-            self.problems.warning((topic, "callback"), f"callback for {topic!r} raised", True)
+            self.problems.warning(
+                (sub.topic, "callback"), f"callback for {sub.topic or 'every topic'!r} raised", True
+            )
 
 
-def _header_object(header: dict) -> Header:
-    return Header(
-        type=str(header["type"]),
-        hash=str(header["hash"]),
-        seq=int(header.get("seq", 0)),
-        stamp=float(header.get("stamp", 0.0)),
-        sender=str(header.get("sender", "")),
-    )
+def _buffer(frame: Any) -> memoryview:
+    return frame.buffer if hasattr(frame, "buffer") else memoryview(frame)
+
+
+def _shown(topic_frame: bytes) -> str:
+    return repr(topic_frame[:60].decode(errors="replace"))
