@@ -31,10 +31,10 @@ def test_a_publisher_started_after_its_subscriber_is_found(hub, spawn_node, make
     endpoint = hub.wait_for_node("talker")["endpoint"]
     # the hub pushes the new publisher; the node connects even while nobody spins it
     for _ in range(200):
-        if endpoint in node._peers:
+        if endpoint in node._receiver._peers:
             break
         time.sleep(0.05)
-    assert endpoint in node._peers
+    assert endpoint in node._receiver._peers
     assert node.spin_until(lambda: len(heard) >= 3, timeout=15)
 
 
