@@ -14,8 +14,9 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from egoseek.messages import Header
+from egoseek.messages import DecodeError, Header, decode, message_type
 from egoseek.runtime.queues import QueuePolicy
+from egoseek.runtime.topics import RateLimitedLog
 
 from .signals import stop_on_signals
 from .writer import LogWriter
@@ -41,6 +42,8 @@ class Recorder:
         self.started = time.monotonic()
         self.error: str | None = None
         self._stop = threading.Event()
+        self.bad_bodies = 0  # messages of a known type whose body does not decode: not written
+        self._problems = RateLimitedLog(node.log)
         self.subscriptions = [
             node.subscribe_raw(topic, self._on_message, queue=RECORDER_QUEUE)
             for topic in self.topics or [None]
@@ -49,7 +52,7 @@ class Recorder:
         self._flusher.start()
 
     def _on_message(self, topic: str, header: Header, body: memoryview, arrays: list) -> None:
-        if self.error is not None:
+        if self.error is not None or not self._decodes(topic, header, body, arrays):
             return
         try:
             self.writer.write(topic, header, body, arrays)
@@ -57,6 +60,24 @@ class Recorder:
             self.error = f"cannot write {self.writer.path}: {exc}"
             self.node.log.error("%s; stopping the recording", self.error)
             self.node.shutdown()
+
+    def _decodes(self, topic: str, header: Header, body: memoryview, arrays: list) -> bool:
+        """Whether a message of a type this build knows (same schema) decodes, as every reader
+        of the log will decode it; one that does not is counted, logged and not written.
+        Messages of other types or schema versions are written as they came."""
+        try:
+            cls = message_type(header.type)
+        except KeyError:
+            return True
+        if cls.SCHEMA_HASH != header.hash:
+            return True
+        try:
+            decode(cls, body, arrays)
+        except DecodeError as exc:
+            self.bad_bodies += 1
+            self._problems.warning((topic, "body"), f"not recording a message on {topic!r}: {exc}")
+            return False
+        return True
 
     def _flush_loop(self) -> None:
         period = self.writer.flush_interval_s / 4
@@ -75,8 +96,8 @@ class Recorder:
 
     @property
     def refused(self) -> int:
-        """Malformed messages (bad header or topic) that were not recorded."""
-        return sum(sub.queue.dropped_bad for sub in self.subscriptions)
+        """Malformed messages (a bad header, topic or body) that were not recorded."""
+        return self.bad_bodies + sum(sub.queue.dropped_bad for sub in self.subscriptions)
 
     def progress(self) -> str:
         """One status line: messages, megabytes, topics, seconds (and drops, if any)."""
