@@ -170,7 +170,7 @@ def _play(args: argparse.Namespace) -> int:
     from egoseek.runtime.registry import require_hub
 
     from .player import PlayOptions, play
-    from .reader import LogError, LogReader, truncation_warning
+    from .reader import LogError, LogReader, damage_warning, truncation_warning
 
     apply_key_options(args)
 
@@ -181,6 +181,8 @@ def _play(args: argparse.Namespace) -> int:
         return _fail(str(exc))
     if info.truncated:
         print(truncation_warning(info), file=sys.stderr)
+    if info.damaged_chunks:  # the reader leaves them out: what is played is intact
+        print(damage_warning(info).replace("warning:", "warning: skipping", 1), file=sys.stderr)
     missing = sorted(set(args.topics or ()) - set(info.topics))
     if missing:
         return _fail(
@@ -256,7 +258,7 @@ def _add_info(verbs: Any) -> None:
 
 
 def _info(args: argparse.Namespace) -> int:
-    from .reader import LogError, LogReader, truncation_warning
+    from .reader import LogError, LogReader, damage_warning, truncation_warning
 
     try:
         info = LogReader(args.file).info()
@@ -264,11 +266,10 @@ def _info(args: argparse.Namespace) -> int:
         return _fail(str(exc))
     if info.truncated:
         print(truncation_warning(info), file=sys.stderr)
-    if args.json:
-        print(json.dumps(info.to_dict(), indent=2))
-        return 0
-    print(_info_text(info))
-    return 0
+    if info.damaged_chunks:
+        print(damage_warning(info), file=sys.stderr)
+    print(json.dumps(info.to_dict(), indent=2) if args.json else _info_text(info))
+    return 1 if info.damaged_chunks else 0
 
 
 def _info_text(info) -> str:
@@ -282,7 +283,8 @@ def _info_text(info) -> str:
         f"{', truncated' if info.truncated else ''})",
         f"duration:    {info.duration_s:.3f} s ({when(info.start_s)} -> {when(info.end_s)})",
         f"messages:    {info.message_count}",
-        f"chunks:      {info.chunk_count} ({', '.join(info.compression) or 'none'})",
+        f"chunks:      {info.chunk_count} ({', '.join(info.compression) or 'none'})"
+        + (f", {len(info.damaged_chunks)} DAMAGED" if info.damaged_chunks else ""),
         "topics:",
     ]
     width = max((len(name) for name in info.topics), default=0)

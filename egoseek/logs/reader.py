@@ -3,7 +3,9 @@
 A complete file (footer and summary present) is read through mcap's SeekingReader in log-time
 order. A file whose writer was killed has no footer: it is streamed record by record and
 every complete chunk is recovered; the first incomplete record ends the stream, and
-:attr:`LogReader.truncated` says so. Anything that is not MCAP at all raises :class:`LogError`
+:attr:`LogReader.truncated` says so. Every chunk is checked against its CRC (:mod:`.verify`): a
+damaged chunk of a complete file is named by :meth:`LogReader.damaged` and ``info()``, and
+left out of ``messages()``, so it is never replayed. Anything that is not MCAP at all raises :class:`LogError`
 with a one-line explanation.
 """
 
@@ -25,11 +27,15 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from egoseek.messages import Header as WireHeader
 from egoseek.messages import message_type, split
 
+from .verify import DamagedChunk, damaged_chunks
 from .writer import MESSAGE_ENCODING, RECORDING_METADATA
 
 MAGIC = bytes([137, 77, 67, 65, 80, 48, 13, 10])
 # What a damaged file can throw while we parse it; all of them mean "stop here".
-_PARSE_ERRORS = (McapError, struct.error, zlib.error, ValueError, KeyError, EOFError, MemoryError)
+_PARSE_ERRORS = (
+    McapError, struct.error, zlib.error, ValueError, KeyError, EOFError, MemoryError,
+    OverflowError, IndexError, RuntimeError,  # lz4 raises RuntimeError for a bad frame
+)  # fmt: skip
 try:
     import zstandard
 
@@ -106,6 +112,7 @@ class LogInfo:
     flush_interval_s: float | None  # the recorder's bound on what a crash loses
     library: str = ""
     damage: str = ""  # a truncated file: the damaged record that ended reading, if not just EOF
+    damaged_chunks: list[DamagedChunk] = dataclasses.field(default_factory=list)
 
     @property
     def duration_s(self) -> float:
@@ -128,6 +135,7 @@ class LogInfo:
             "flush_interval_s": self.flush_interval_s,
             "library": self.library,
             **({"damage": self.damage} if self.damage else {}),
+            "damaged_chunks": [c.to_dict() for c in self.damaged_chunks],
         }
 
 
@@ -148,6 +156,7 @@ class LogReader:
         self.truncated = not self.complete
         self.stop_reason = ""  # why streaming a truncated file stopped
         self._info: LogInfo | None = None
+        self._damaged: list[DamagedChunk] | None = None
         if self.truncated:
             _check_header_record(self.path)
 
@@ -172,6 +181,18 @@ class LogReader:
             self._info = (self._indexed_info() if self.complete else None) or self._streamed_info()
         return self._info
 
+    def damaged(self) -> list[DamagedChunk]:
+        """The chunks of a complete file that fail their CRC or do not decompress (read once,
+        then remembered). A truncated file's reading stops at its first damaged record
+        instead (``info().damage``)."""
+        if self._damaged is None:
+            self._damaged = []
+            if self.complete:
+                with open(self.path, "rb") as f:
+                    summary = SeekingReader(f).get_summary()
+                    self._damaged = damaged_chunks(f, summary.chunk_indexes, _PARSE_ERRORS)
+        return self._damaged
+
     # -- complete files ------------------------------------------------------------------------
 
     def _summary_readable(self) -> bool:
@@ -184,6 +205,12 @@ class LogReader:
     def _indexed_messages(self, topics, start_ns) -> Iterator[LogMessage]:
         with open(self.path, "rb") as f:
             reader = SeekingReader(f)
+            damaged = {c.offset for c in self.damaged()}
+            if damaged:  # the reader walks the summary's chunk index: leave those out of it
+                summary = reader.get_summary()
+                summary.chunk_indexes = [
+                    c for c in summary.chunk_indexes if c.chunk_start_offset not in damaged
+                ]
             try:
                 for schema, channel, message in reader.iter_messages(
                     topics=topics, starting_at=start_ns, log_time_order=True
@@ -224,6 +251,7 @@ class LogReader:
             topics=topics,
             flush_interval_s=_flush_interval(metadata),
             library=header.library,
+            damaged_chunks=self.damaged(),
         )
 
     # -- truncated files -----------------------------------------------------------------------
@@ -316,6 +344,18 @@ def truncation_warning(info: LogInfo) -> str:
         f"warning: {info.path} is truncated (no footer: its recorder was killed or the disk "
         f"filled): {info.message_count} messages recovered, up to "
         f"{info.duration_s:.2f} s into the recording; {bound}{damage}"
+    )
+
+
+def damage_warning(info: LogInfo) -> str:
+    """One line for a log with damaged chunks: which, where, and how many messages they held
+    (those are left out of reading and replay)."""
+    chunks = info.damaged_chunks
+    held = sum(c.messages for c in chunks if c.messages > 0)
+    return (
+        f"warning: {info.path} is damaged: {len(chunks)} of {info.chunk_count} chunks fail their "
+        f"CRC check, {held} messages not readable (left out of play): "
+        + "; ".join(c.describe() for c in chunks)
     )
 
 
