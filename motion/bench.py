@@ -59,6 +59,7 @@ def pipeline(
     (egoseek.foxglove.bench.bridge_windows), in the same graph."""
     from egoseek.messages import BodyPose, DepthImage, HeadCommand
     from egoseek.runtime import Node
+    from egoseek.runtime.queues import EVERY_MESSAGE
     from egoseek.runtime.testing import HubProcess, NodeProcess, node_environment
 
     logs = Path(tempfile.mkdtemp(prefix="eg-bench-pipeline-"))
@@ -83,8 +84,9 @@ def pipeline(
             while depth_stamps:
                 latencies.append(now - depth_stamps.pop(0))
 
-        watcher.subscribe("body/pose", BodyPose, lambda msg: steps.append(time.monotonic()))
-        watcher.subscribe("camera/depth", DepthImage, lambda msg: depth_stamps.append(msg.stamp))
+        every = EVERY_MESSAGE  # it counts every step and frame
+        watcher.subscribe("body/pose", BodyPose, lambda m: steps.append(time.monotonic()), every)
+        watcher.subscribe("camera/depth", DepthImage, lambda m: depth_stamps.append(m.stamp), every)
         watcher.subscribe("head/command", HeadCommand, on_head)
         try:
             for name, params in nodes.items():

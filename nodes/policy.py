@@ -3,7 +3,8 @@
 Serves ``policy/act`` (ActRequest -> ActReply). With ``stream`` on, it also turns each
 ``camera/depth`` frame (DepthImage), with the latest ``head/state`` (HeadState) and the
 body's odometry (the latest ``body/pose``, BodyPose; none: a body that does not move), into a
-``policy/action`` (Action), keeping the depth history itself. Deterministic (the mean action)
+``policy/action`` (Action), keeping the depth history itself: it acts on every frame (a deep queue, its drops counted in
+``egoseek node list --json``), not only the newest. Deterministic (the mean action)
 unless ``deterministic`` is false. A bad message is logged and dropped.
 """
 
@@ -24,6 +25,7 @@ def main() -> None:
     from egoseek.learning.serving import PolicyServer
     from egoseek.messages import Action, ActReply, ActRequest, BodyPose, DepthImage, HeadState
     from egoseek.runtime import Node
+    from egoseek.runtime.queues import EVERY_MESSAGE
 
     node = Node("policy")
     p = {name: node.param(name, default) for name, default in PARAMS.items()}
@@ -50,7 +52,9 @@ def main() -> None:
             except ValueError as exc:
                 node.log.warning("dropped a camera/depth frame: %s", exc)
 
-        node.subscribe("camera/depth", DepthImage, on_depth)
+        # every frame and every pose, not the newest: each frame is paired with its pose and
+        # goes into the policy's map and history (a dropped one changes what it does next)
+        node.subscribe("camera/depth", DepthImage, on_depth, queue=EVERY_MESSAGE)
         node.subscribe("head/state", HeadState, server.on_head)
 
         def on_body(msg: BodyPose) -> None:
@@ -60,7 +64,7 @@ def main() -> None:
             except ValueError as exc:
                 node.log.warning("dropped a body/pose: %s", exc)
 
-        node.subscribe("body/pose", BodyPose, on_body)
+        node.subscribe("body/pose", BodyPose, on_body, queue=EVERY_MESSAGE)
     node.log.info("policy ready: %s (%s)", p["policy"], "streaming" if p["stream"] else "service")
     node.spin()
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from egoseek.logs import LogReader
 from egoseek.messages import Action, BodyPose, DepthImage, Empty
+from egoseek.runtime.queues import EVERY_MESSAGE
 from egoseek.runtime.registry import graph_info
 
 POSES = 12
@@ -35,6 +36,20 @@ def wait_subscribed(hub, topic: str, nodes: set[str], timeout: float = 30.0) -> 
             return
         time.sleep(0.1)
     raise AssertionError(f"{nodes} never subscribed {topic}: {graph_info(hub.address)}")
+
+
+def queue_counts(hub, node: str, topic: str, delivered: int, timeout: float = 30.0) -> dict:
+    """``node``'s counters for its ``topic`` subscription (as ``node list --json`` shows them),
+    once they say ``delivered`` messages (the counters ride on heartbeats, once a second)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        entry = next(n for n in graph_info(hub.address, timeout=1.0)["nodes"] if n["name"] == node)
+        counts = next((q for q in entry["subscriptions"] if q["topic"] == topic), {})
+        if counts.get("delivered", 0) + counts.get("dropped", 0) >= delivered:
+            return counts
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{node} never counted {delivered} on {topic}: {entry}")
+        time.sleep(0.2)
 
 
 def record(spawn_node, path, topics: str, name: str):
@@ -58,7 +73,8 @@ def test_replaying_a_runs_observations_into_a_fresh_policy_gives_its_actions(
     body = make_node("body")  # the motion generator's part: the body's executed poses
     poses = body.publisher("body/pose", BodyPose)
     actions: list[Action] = []
-    body.subscribe("policy/action", Action, actions.append)
+    # the test keeps every action (it is not spinning while `egoseek play` runs)
+    collector = body.subscribe("policy/action", Action, actions.append, queue=EVERY_MESSAGE)
     start = body.client("episode/start", Empty, BodyPose)
     assert start.wait_for_service(30.0), camera.output()
     first = start.call(Empty(), timeout=10.0)
@@ -92,6 +108,9 @@ def test_replaying_a_runs_observations_into_a_fresh_policy_gives_its_actions(
     deadline = time.monotonic() + 30.0
     while len(actions) < 2 * POSES and time.monotonic() < deadline:
         body.spin_once(0.1)
+    assert collector.queue.dropped_overflow == 0
+    for topic in OBSERVED:  # the policy acted on every frame and pose played, none dropped
+        assert queue_counts(hub, "policy", topic, POSES)["dropped"] == 0, topic
     assert len(actions) == 2 * POSES, fresh.output()
     stop_recording(again)
     compare = egoseek(hub, "log", "compare", str(run), str(replay), "--topic", "policy/action")

@@ -8,7 +8,10 @@ while one of its callbacks is busy (a guard thread takes over the socket then), 
 holds at most its queue in memory, and counts every drop; fast subscribers never wait for it.
 
 Defaults: a message class may name its own (``QUEUE = "latest"`` on ``egoseek/DepthImage``:
-a frame is worth only while it is new); otherwise ``keep_last: 10`` and 64 MiB.
+a frame is worth only while it is new, to a live controller); otherwise ``keep_last: 10`` and
+64 MiB. A subscriber that must act on *every* message, not the newest, says so where it
+subscribes with :data:`EVERY_MESSAGE` (the policy node pairs each frame with its pose; a test or
+bench that counts what arrives), or a deeper queue of its own (the recorder).
 """
 
 from __future__ import annotations
@@ -86,6 +89,11 @@ class QueuePolicy:
         """``latest`` or ``keep_last 10``, with the byte bound: for people."""
         depth = "latest" if self.keep_last == 1 else f"keep_last {self.keep_last}"
         return f"{depth}, {format_size(self.max_bytes)}"
+
+
+# For a subscriber that acts on every message it gets (see module docs): deep enough to ride out
+# a busy core for seconds of frames; past it the oldest are dropped and counted, as always.
+EVERY_MESSAGE = QueuePolicy(keep_last=1000, max_bytes=256 * 2**20)
 
 
 def parse_size(value: Any) -> int:
