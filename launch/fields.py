@@ -8,12 +8,14 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import json
+import math
 import pkgutil
 import shlex
 import sys
 from typing import Any
 
 from .arguments import Context, format_value, suggest, type_name
+from .ranges import Range
 from .source import Source
 
 NODE_PACKAGE = "egoseek.nodes"
@@ -108,7 +110,13 @@ def check_command(source: Source, path: tuple, label: str, command: Any) -> list
 
 
 def check_params(
-    source: Source, path: tuple, label: str, params: Any, declared: dict | None, module: str | None
+    source: Source,
+    path: tuple,
+    label: str,
+    params: Any,
+    declared: dict | None,
+    module: str | None,
+    ranges: dict[str, Range] | None = None,
 ) -> dict:
     if params is None:
         return {}
@@ -137,6 +145,7 @@ def check_params(
                     f"{label}: parameter {name!r} must be {exc}, got {value!r} ({type_name(value)})",
                     f"write e.g. `{name}: {default}` (the default)",
                 ) from None
+            check_in_range(source, where, label, name, value, (ranges or {}).get(name))
         try:
             json.dumps(value)
         except (TypeError, ValueError):
@@ -147,6 +156,26 @@ def check_params(
             ) from None
         checked[name] = value
     return checked
+
+
+def check_in_range(
+    source: Source, where: tuple, label: str, name: str, value: Any, allowed: Range | None
+) -> None:
+    """A number outside its declared range, or a float that is not finite, is a LaunchError."""
+    if not isinstance(value, int | float) or isinstance(value, bool):
+        return
+    if allowed is not None and value not in allowed:
+        raise source.error(
+            where,
+            f"{label}: parameter {name!r} must be in {allowed.text}, got {format_value(value)}",
+            f"give a value in {allowed.text} ([ ] include the bound, ( ) leave it out)",
+        )
+    if isinstance(value, float) and not math.isfinite(value):
+        raise source.error(
+            where,
+            f"{label}: parameter {name!r} must be a finite number, got {format_value(value)}",
+            "give a finite number",
+        )
 
 
 def check_param(value: Any, default: Any) -> Any:
@@ -171,6 +200,37 @@ def check_param(value: Any, default: Any) -> Any:
     if not ok:
         raise ValueError(expected)
     return value
+
+
+def check_queues(
+    source: Source, path: tuple, label: str, value: Any, env: dict[str, str]
+) -> dict[str, Any]:
+    """``queues: {topic: policy}``: the node's subscription queue overrides (EGOSEEK_QUEUES),
+    each policy checked now (docs/runtime.md, Queues)."""
+    from egoseek.runtime.queues import QueueError, QueuePolicy
+
+    if value is None:
+        return {}
+    if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+        raise source.error(
+            path,
+            f"{label}: `queues` must be a mapping of topic -> queue policy",
+            "write e.g. `queues: {camera/depth: latest, body/pose: 100}`",
+        )
+    if "EGOSEEK_QUEUES" in env:
+        raise source.error(
+            path, f"{label}: both `queues:` and env EGOSEEK_QUEUES are given", "keep `queues:`"
+        )
+    for topic, policy in value.items():
+        try:
+            QueuePolicy.parse(policy)
+        except QueueError as exc:
+            raise source.error(
+                path + (topic,),
+                f"{label}: queues: {topic}: {exc}",
+                f"write e.g. `{topic}: latest`, `{topic}: 100` or `{topic}: {{keep_last: 100, max_bytes: 8MiB}}`",
+            ) from None
+    return dict(value)
 
 
 def check_string_map(source: Source, path: tuple, label: str, value: Any) -> dict[str, str]:

@@ -31,11 +31,13 @@ from .fields import (
     check_flag,
     check_mapping,
     check_params,
+    check_queues,
     check_respawn,
     check_string_map,
     entry_list,
     node_modules,
 )
+from .ranges import Range, parse_range
 from .source import LaunchError, Source, display_path, load_source
 
 PACKAGE_DIR = Path(__file__).resolve().parent  # egoseek.launch: the shipped *.yaml files
@@ -43,7 +45,7 @@ TOP_KEYS = ("description", "arguments", "include", "nodes")
 INCLUDE_KEYS = ("file", "arguments", "if", "unless", "if_set", "unless_set")
 NODE_KEYS = (
     "name", "node", "command", "params", "remap", "respawn", "required",
-    "if", "unless", "if_set", "unless_set", "use_sim_time", "env",
+    "if", "unless", "if_set", "unless_set", "use_sim_time", "env", "queues",
 )  # fmt: skip
 NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_\-]*")
 
@@ -61,6 +63,7 @@ class NodeSpec:
     required: bool = False
     use_sim_time: bool = False
     env: dict[str, str] = dataclasses.field(default_factory=dict)
+    queues: dict[str, Any] = dataclasses.field(default_factory=dict)  # topic -> queue policy
     where: str = ""  # file:line of the entry
 
     def to_json(self) -> dict[str, Any]:
@@ -136,6 +139,7 @@ class _Reader:
         self.graph = graph
         self.where_named: dict[str, str] = {}  # node name -> file:line, to catch duplicates
         self.modules: dict[str, dict | None] = {}
+        self.ranges: dict[str, dict[str, Range]] = {}  # module -> its parameters' ranges
 
     def read(self, path: Path, given: dict[str, Any], origin: str, stack: list[Path]) -> None:
         resolved = path.resolve()
@@ -268,10 +272,12 @@ class _Reader:
         spec = NodeSpec(name=name, argv=[], where=source.where(path))
         declared = self._program(spec, source, path, label, entry)
         spec.params = check_params(
-            source, at("params"), label, entry.get("params"), declared, spec.module
-        )
+            source, at("params"), label, entry.get("params"), declared, spec.module,
+            self.ranges.get(spec.module),
+        )  # fmt: skip
         spec.remap = check_string_map(source, at("remap"), label, entry.get("remap"))
         spec.env = check_string_map(source, at("env"), label, entry.get("env"))
+        spec.queues = check_queues(source, at("queues"), label, entry.get("queues"), spec.env)
         spec.respawn = check_respawn(source, at("respawn"), label, entry.get("respawn", False))
         spec.required = check_flag(source, at("required"), label, entry.get("required", False))
         spec.use_sim_time = check_flag(
@@ -295,6 +301,26 @@ class _Reader:
         spec.module, declared = self._module(source, path + ("node",), label, entry["node"])
         spec.argv = [sys.executable, "-m", spec.module]
         return declared
+
+    @staticmethod
+    def _ranges(
+        source: Source, path: tuple, label: str, loaded: Any, declared: dict | None
+    ) -> dict:
+        """The module's ``RANGES`` (launch/ranges.py), checked: a bad one is its author's bug."""
+        ranges = getattr(loaded, "RANGES", None) or {}
+        try:
+            if not isinstance(ranges, dict):
+                raise ValueError("RANGES must be a dict of parameter name -> interval")
+            unknown = set(ranges) - set(declared or {})
+            if unknown:
+                raise ValueError(f"RANGES names parameters PARAMS lacks: {sorted(unknown)}")
+            return {name: parse_range(text) for name, text in ranges.items()}
+        except ValueError as exc:
+            raise source.error(
+                path,
+                f"{label}: {loaded.__name__}: {exc}",
+                'write e.g. `RANGES = {"rate": "[0, inf)"}`',
+            ) from None
 
     def _module(
         self, source: Source, path: tuple, label: str, module: Any
@@ -329,4 +355,5 @@ class _Reader:
                     'write e.g. `PARAMS = {"rate": 30.0}` at the top of the module',
                 )
             self.modules[full] = declared
+            self.ranges[full] = self._ranges(source, path, label, loaded, declared)
         return full, self.modules[full]

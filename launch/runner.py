@@ -39,6 +39,8 @@ def node_environment(node: NodeSpec, hub: str) -> dict[str, str]:
         EGOSEEK_REMAP=json.dumps(node.remap),
         EGOSEEK_USE_SIM_TIME="1" if node.use_sim_time else "0",
     )
+    if node.queues:
+        env["EGOSEEK_QUEUES"] = json.dumps(node.queues)
     return env
 
 
@@ -114,6 +116,8 @@ def format_graph(graph: LaunchGraph, hub: str, start_hub: bool) -> str:
             lines.append(f"      params: {json.dumps(node.params)}")
         if node.remap:
             lines.append(f"      remap: {json.dumps(node.remap)}")
+        if node.queues:
+            lines.append(f"      queues: {json.dumps(node.queues)}")
         flags = []
         if node.respawn:
             r = node.respawn

@@ -58,13 +58,28 @@ def display_path(path: Path) -> str:
 def load_source(path: Path) -> Source:
     """Parse ``path`` as YAML; a syntax error becomes a LaunchError naming its line and column."""
     try:
-        text = path.read_text()
+        data = path.read_bytes()
     except OSError as exc:
         raise LaunchError(
             f"cannot read launch file {display_path(path)}: {exc.strerror}",
             "check the path, or name a packaged launch file (egoseek launch --list)",
         ) from None
-    return parse_source(text, path)
+    return parse_source(decode_text(data, path), path)
+
+
+def decode_text(data: bytes, path: Path) -> str:
+    """The file's text: YAML launch files are UTF-8; anything else is one LaunchError naming the
+    first bad byte's offset and line (a file saved as Latin-1, or a binary file named by mistake)."""
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise LaunchError(
+            f"launch file is not UTF-8 text: byte 0x{data[exc.start]:02x} at offset {exc.start} "
+            f"(line {line}) is not valid UTF-8",
+            "save the file as UTF-8 (e.g. iconv -f latin1 -t utf-8), or check it is the launch file",
+            f"{display_path(path)}:{line}",
+        ) from None
 
 
 def parse_source(text: str, path: Path) -> Source:

@@ -54,6 +54,7 @@ class Child:
     started_at: float = 0.0
     starts: int = 0
     crashes_in_a_row: int = 0
+    crashes: int = 0  # over the whole run
     restart_at: float | None = None
     stopping: bool = False  # we signalled it: its exit is not a crash
     stop_signal: int = 0  # the strongest signal we sent
@@ -112,6 +113,7 @@ class Supervisor:
         self.signals: list[int] = []
         self.stop_reason = ""
         self.exit_code = 0
+        self.stop_began: float | None = None  # monotonic time _stop_all began
         self.guardian: Guardian | None = None
 
     @property
@@ -142,8 +144,23 @@ class Supervisor:
             self._restore_signals(previous)
             wake_read.close()
             wake_write.close()
+        self._report_crash_loops()
         self.printer.summary(self.children, self.stop_reason)
         return self.exit_code
+
+    def _report_crash_loops(self) -> None:
+        """A respawned node that never had a healthy run (none outlasted its back-off) was
+        crash-looping the whole run: the launch failed, though the node was always restarted."""
+        for child in self.nodes:
+            if child.failed or child.crashes < 2 or child.crashes < child.starts - 1:
+                continue  # stayed down (already a failure), crashed once, or ran healthy
+            if child.crashes_in_a_row < child.crashes or self._ran_healthy(child):
+                continue  # a healthy run in between, or the last run was one
+            self.printer.launch(
+                f"{child.spec.name} crash-looped the whole run: {child.crashes} crashes in "
+                f"{child.starts} starts (last: {child.outcome})"
+            )
+            self.exit_code = 1
 
     def _step(self, deadline: float | None) -> None:
         now = time.monotonic()
@@ -234,6 +251,13 @@ class Supervisor:
             self.guardian.forget(child.pgid)
         return True
 
+    def _ran_healthy(self, child: Child) -> bool:
+        """Its last run was still up when the stop began, and outlasted the back-off."""
+        respawn = child.spec.respawn
+        if respawn is None or not child.stopping or self.stop_began is None:
+            return False
+        return self.stop_began - child.started_at > respawn.max_delay
+
     def _on_exit(self, child: Child) -> None:
         """A child ended on its own: respawn it, shut down (required), or note it."""
         code, name = child.returncode, child.spec.name
@@ -248,6 +272,7 @@ class Supervisor:
             if time.monotonic() - child.started_at > respawn.max_delay:
                 child.crashes_in_a_row = 0  # it had been healthy: start the back-off afresh
             child.crashes_in_a_row += 1
+            child.crashes += 1
             if respawn.max_retries is None or child.crashes_in_a_row <= respawn.max_retries:
                 delay = respawn.delay_after(child.crashes_in_a_row)
                 child.restart_at = time.monotonic() + delay
@@ -271,6 +296,7 @@ class Supervisor:
 
     # ---------------------------------------------------------------- stopping
     def _stop_all(self) -> None:
+        self.stop_began = time.monotonic()
         self.printer.launch(f"stopping: {self.stop_reason}")
         for child in self.children:
             child.restart_at = None

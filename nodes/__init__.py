@@ -5,6 +5,8 @@ that the launcher can check a launch file before starting anything (docs/launch.
 
 - ``PARAMS = {"rate": 30.0, ...}`` at module level: every parameter the node reads, with its
   default; the default's type is the type a launch file must give;
+- ``RANGES = {"rate": "[0, inf)", ...}`` (optional): the interval each numeric parameter must lie
+  in (launch/ranges.py), so that a bad value stops the launch before anything starts;
 - heavy imports (torch, trimesh, the runtime) inside ``main()``, so importing the module is cheap;
 - ``def main() -> None`` and ``if __name__ == "__main__": main()``.
 

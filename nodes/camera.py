@@ -23,6 +23,13 @@ PARAMS = {
     "success_distance": 0.5,  # m
     "radius": 0.25,  # body radius (m): collision counting and collision-free starts
 }
+RANGES = {  # launch/ranges.py: checked by the launcher before anything starts
+    "rate": "[0, inf)",  # 0: frames for body poses only
+    "image_size": "[8, 1024]",
+    "max_steps": "[0, inf)",
+    "success_distance": "(0, inf)",
+    "radius": "(0, inf)",
+}
 
 
 def main() -> None:

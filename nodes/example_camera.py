@@ -1,6 +1,7 @@
 """Example graph: publishes an 84x84 float32 ``egoseek/DepthImage`` on ``camera/depth``."""
 
 PARAMS = {"rate": 30.0, "size": 84, "speed": 1.0}
+RANGES = {"rate": "(0, inf)", "size": "[1, 4096]", "speed": "[0, inf)"}
 
 
 def main() -> None:

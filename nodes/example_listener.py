@@ -1,6 +1,7 @@
 """Example graph: counts ``camera/depth`` frames and logs one line per ``period`` seconds."""
 
 PARAMS = {"period": 1.0}
+RANGES = {"period": "(0, inf)"}
 
 
 def main() -> None:

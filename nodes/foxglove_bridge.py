@@ -20,6 +20,13 @@ PARAMS = {
     "nice": 10,  # added to the process's niceness (0: leave it)
     "stats_period": 10.0,  # s between count lines (0: only at the end)
 }
+RANGES = {
+    "port": "[0, 65535]",
+    "rate": "(0, inf)",
+    "backlog": "[1, inf)",
+    "nice": "[0, 19]",
+    "stats_period": "[0, inf)",
+}
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -15,6 +15,7 @@ PARAMS = {
     "rate": 0.0,  # state publishing rate (Hz); 0 = the driver's (50 sim, loop_hz dynamixel)
     "on_shutdown": "",  # hold | limp; "" = the rig config's
 }
+RANGES = {"rate": "[0, inf)", "baud": "[0, inf)"}  # 0: the driver's / the rig config's
 
 
 def main() -> None:

@@ -11,6 +11,7 @@ PARAMS = {
     "pfnn_weights": "",  # folder of the PFNN weights (character pfnn); see docs/motion.md
     "rate": 10.0,  # poses per second played out (abstract steps per second); 0 = at once
 }
+RANGES = {"rate": "[0, inf)"}  # 0: at once
 
 
 def main() -> None:

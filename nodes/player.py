@@ -14,6 +14,7 @@ PARAMS = {
     "clock": False,
     "delay": 1.0,
 }
+RANGES = {"rate": "(0, inf)", "start": "[0, inf)", "delay": "[0, inf)"}
 
 
 def main() -> None:

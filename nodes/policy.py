@@ -18,6 +18,7 @@ PARAMS = {
     "camera_height": 1.65,  # streaming without body/pose (a fixed rig): the camera's height, m
     "threads": 1,  # torch CPU threads (0: torch's default); 1 leaves the other cores to the graph
 }
+RANGES = {"history": "[1, inf)", "camera_height": "(0, 3)", "threads": "[0, inf)"}
 
 
 def main() -> None:

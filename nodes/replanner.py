@@ -27,6 +27,17 @@ PARAMS = {
     "wait_for": "",  # services to wait for before the first episode, comma-separated (viewer/ready)
     "wait_timeout": 30.0,  # seconds to wait for each; then a warning, and the run starts anyway
 }
+RANGES = {  # launch/ranges.py: checked by the launcher before anything starts
+    "T": "[1, inf)",
+    "M": "[1, inf)",
+    "one_step_horizon": "[1, inf)",
+    "stuck_cycles": "[0, inf)",
+    "episodes": "[0, inf)",
+    "rate": "[0, inf)",  # 0: as fast as possible
+    "max_steps": "[1, inf)",
+    "timeout": "(0, inf)",
+    "wait_timeout": "[0, inf)",
+}
 
 
 def main() -> None:

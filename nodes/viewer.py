@@ -22,6 +22,7 @@ PARAMS = {
     "scene_seed": 0,  # the camera node's home
     "scene_path": "",  # or its mesh file
 }
+RANGES = {"fps": "(0, inf)", "width": "[16, inf)", "height": "[16, inf)"}
 
 
 def main() -> None:

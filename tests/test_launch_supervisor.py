@@ -131,6 +131,38 @@ def test_respawn_backs_off_and_gives_up_after_max_retries():
     assert summary_of(text, "flaky") == "exit 5, gave up after 2 restart(s), restarted 2x"
 
 
+def test_a_node_that_crash_looped_the_whole_run_makes_the_launch_fail():
+    respawn = {"delay": 0.05, "max_delay": 0.2}  # no max_retries: restarted for ever
+    launcher = run_driver(
+        [python_node("flaky", "raise SystemExit(4)", respawn=respawn), python_node("keep", SLEEPER)]
+    )
+    try:
+        launcher.wait_for(r"flaky crashed \(exit 4\); restarting", count=3)
+        launcher.signal(signal.SIGINT)
+        assert launcher.wait() == 1, launcher.text()
+    finally:
+        launcher.kill()
+    loop = re.search(r"flaky crash-looped the whole run: (\d+) crashes in (\d+) starts \(last: exit 4\)",
+                     launcher.text())  # fmt: skip
+    assert loop and int(loop.group(1)) >= 3, launcher.text()
+
+
+def test_a_node_that_crashed_then_ran_healthy_leaves_the_launch_ok(tmp_path):
+    marker = tmp_path / "starts"
+    code = (f"import pathlib, time\np = pathlib.Path({str(marker)!r})\nn = len(p.read_text()) "
+            "if p.exists() else 0\np.write_text('x' * (n + 1))\nif n < 2: raise SystemExit(4)\n"
+            "time.sleep(0.5)\nprint('healthy')\nwhile True: time.sleep(1)")  # fmt: skip
+    respawn = {"delay": 0.05, "max_delay": 0.2}
+    launcher = run_driver([python_node("flaky", code, respawn=respawn)], timeouts=FAST)
+    try:
+        launcher.wait_for(r"\[flaky\]\s+healthy")
+        launcher.signal(signal.SIGINT)
+        assert launcher.wait() == 0, launcher.text()
+    finally:
+        launcher.kill()
+    assert "crash-looped" not in launcher.text()
+
+
 def test_required_node_failure_stops_everything_with_exit_1():
     launcher = run_driver(
         [python_node("keep", SLEEPER),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import textwrap
@@ -10,9 +11,11 @@ from pathlib import Path
 import pytest
 
 from egoseek.launch import LaunchError, load_launch
+from egoseek.runtime.params import NodeConfig
 
 GOOD_NODE = "  - {name: camera, node: example_camera}\n"
 
+RATE_ARG = "arguments:\n  - {name: rate, default: 10.0}\nnodes:\n  - name: camera\n    node: camera\n    params: {rate: $(arg rate)}\n"  # fmt: skip
 # (case id, launch file text, command-line arguments, line the error must name, words it must say)
 CASES = [
     ("yaml-syntax", "nodes:\n  - name: camera\n    node: [example_camera\n", {}, 4, "YAML syntax error"),
@@ -60,6 +63,15 @@ CASES = [
      "`command` must be a non-empty list of strings"),
     ("duplicate-key", "nodes:\n  - name: camera\n    name: other\n    node: example_camera\n", {}, 3,
      "duplicate key 'name'"),
+    ("rate-negative", RATE_ARG, {"rate": "-1"}, 6, "parameter 'rate' must be in [0, inf), got -1.0"),
+    ("rate-nan", RATE_ARG, {"rate": "nan"}, 6, "parameter 'rate' must be in [0, inf), got nan"),
+    ("rate-inf", RATE_ARG, {"rate": "inf"}, 6, "parameter 'rate' must be in [0, inf), got inf"),
+    ("rate-zero-player", "nodes:\n  - name: play\n    node: player\n    params: {rate: 0}\n", {}, 4,
+     "parameter 'rate' must be in (0, inf), got 0.0"),
+    ("queue-policy", "nodes:\n  - name: l\n    node: example_listener\n    queues:\n      camera/depth: newest\n",
+     {}, 5, "queues: camera/depth: queue 'newest' is not a policy"),
+    ("unranged-nan", "nodes:\n  - name: t\n    node: example_transformer\n    params: {gain: .nan}\n",
+     {}, 4, "parameter 'gain' must be a finite number, got nan"),
 ]  # fmt: skip
 
 ARGUMENTS = "arguments:\n  - {name: rate, default: 30.0}\n  - {name: head, default: sim, choices: [sim, dynamixel]}\n  - {name: scene}\nnodes: []\n"
@@ -88,6 +100,33 @@ def test_each_mistake_names_file_line_and_fix(tmp_path, text, given, line, words
     assert words in message, message
     assert "Fix:" in message, message
     assert "\n" not in message, "one line"
+
+
+@pytest.mark.parametrize("node,rate", [("camera", "0"), ("head", "0"), ("camera", "2.5")])
+def test_a_rate_of_zero_is_accepted_where_the_node_gives_it_a_meaning(tmp_path, node, rate):
+    text = f"arguments:\n  - {{name: rate, default: 1.0}}\nnodes:\n  - name: n\n    node: {node}\n    params: {{rate: $(arg rate)}}\n"  # fmt: skip
+    graph = load_launch(write(tmp_path, text), {"rate": rate})
+    assert graph.nodes[0].params["rate"] == float(rate)
+
+
+def test_queues_reach_the_node_as_its_queue_overrides(tmp_path):
+    from egoseek.launch.runner import node_environment
+
+    text = "nodes:\n  - name: l\n    node: example_listener\n    queues: {camera/depth: 3, '*': latest}\n"
+    node = load_launch(write(tmp_path, text)).nodes[0]
+    env = node_environment(node, "ipc:///tmp/unused")
+    assert json.loads(env["EGOSEEK_QUEUES"]) == {"camera/depth": 3, "*": "latest"}
+    assert NodeConfig.from_environ(env).queues == {"camera/depth": 3, "*": "latest"}
+
+
+def test_a_launch_file_that_is_not_utf8_is_one_line_naming_the_byte(tmp_path):
+    path = tmp_path / "launch.yaml"
+    path.write_bytes("nodes:\n  - name: caméra\n".encode("latin-1"))
+    with pytest.raises(LaunchError) as caught:
+        load_launch(path)
+    message = str(caught.value)
+    assert "launch.yaml:2" in message and "not UTF-8" in message, message
+    assert "byte 0xe9 at offset 20" in message and "Fix:" in message and "\n" not in message
 
 
 @pytest.mark.parametrize(
