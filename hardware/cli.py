@@ -7,6 +7,7 @@ import json
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 
 RAW = argparse.RawDescriptionHelpFormatter
@@ -50,6 +51,18 @@ def register(commands, bench) -> None:
     p.add_argument("--link", help="also make this path a symlink to the pty")
     p.add_argument("--no-wire-time", action="store_true", help="deliver bytes instantly")
     p.add_argument("--json", action="store_true", help="print {port, ids, model, baud} as JSON")
+    faults = p.add_argument_group("faults (rehearse failures)")
+    faults.add_argument("--drop-rate", type=float, default=0.0, metavar="P",
+                        help="swallow each reply with probability P (0-1)")  # fmt: skip
+    faults.add_argument("--corrupt-rate", type=float, default=0.0, metavar="P",
+                        help="send each reply with a bad CRC with probability P (0-1)")  # fmt: skip
+    faults.add_argument("--delay-ms", type=float, default=0.0, metavar="MS",
+                        help="extra delay before every reply")  # fmt: skip
+    faults.add_argument("--error-bit", action="append", default=[], metavar="ID:BIT",
+                        help=f"latch a hardware error at start ({'|'.join(ERROR_BITS)}); repeatable")  # fmt: skip
+    faults.add_argument("--unplug-after", type=float, metavar="S",
+                        help="the port vanishes after S seconds (as a pulled USB cable)")  # fmt: skip
+    faults.add_argument("--seed", type=int, default=0, help="of the drop and corrupt draws")
     p.set_defaults(func=_guard(emulator_command))
 
     servo = commands.add_parser("servo", help="find, calibrate and reboot Dynamixel servos")
@@ -138,6 +151,47 @@ def register(commands, bench) -> None:
     p.set_defaults(func=_guard(bench_command))
 
 
+# Hardware Error Status bits (control_table.OVERLOAD, OVERHEATING, INPUT_VOLTAGE)
+ERROR_BITS = {"overload": 1 << 5, "overheating": 1 << 2, "input_voltage": 1 << 0}
+
+
+def _fault_settings(args, ids: list[int]) -> dict:
+    """The fault flags checked: each bad one is a CliError naming the flag and its range."""
+    for flag in ("drop_rate", "corrupt_rate"):
+        value = getattr(args, flag)
+        if not 0.0 <= value <= 1.0:  # also refuses nan
+            raise CliError(f"--{flag.replace('_', '-')} {value}: give a probability in [0, 1]")
+    for flag in ("delay_ms", "unplug_after"):
+        value = getattr(args, flag)
+        if value is not None and not 0.0 <= value < float("inf"):
+            raise CliError(f"--{flag.replace('_', '-')} {value}: give a finite number >= 0")
+    errors = [_parse_error_bit(text, ids) for text in args.error_bit]
+    return {"errors": errors, "unplug_after": args.unplug_after}
+
+
+def _parse_error_bit(text: str, ids: list[int]) -> tuple[int, int]:
+    servo, _, name = text.partition(":")
+    if (
+        not servo.strip().isdigit()
+        or int(servo) not in ids
+        or name.strip().lower() not in ERROR_BITS
+    ):
+        raise CliError(
+            f"--error-bit {text!r}: write ID:BIT with ID one of {ids} and BIT one of "
+            f"{', '.join(ERROR_BITS)} (e.g. --error-bit {ids[0]}:overload)"
+        )
+    return int(servo), ERROR_BITS[name.strip().lower()]
+
+
+def _inject_faults(emulator, args, settings: dict) -> None:
+    faults = emulator.faults
+    faults.drop_rate, faults.corrupt_rate = args.drop_rate, args.corrupt_rate
+    faults.delay_s = args.delay_ms / 1000.0
+    faults.rng.seed(args.seed)
+    for servo_id, bits in settings["errors"]:
+        emulator.raise_hardware_error(servo_id, bits)
+
+
 def _parse_ids(text: str) -> list[int]:
     try:
         ids = [int(part) for part in text.split(",") if part.strip()]
@@ -152,13 +206,16 @@ def emulator_command(args) -> int:
     from .emulator import ServoEmulator
 
     ids = _parse_ids(args.ids)
+    settings = _fault_settings(args, ids)
     try:
         emulator = ServoEmulator(ids, args.model, args.baud, args.link, not args.no_wire_time)
+        _inject_faults(emulator, args, settings)
         emulator.start()
     except ValueError as exc:
         raise CliError(str(exc)) from None
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    unplug_at = None if args.unplug_after is None else time.monotonic() + args.unplug_after
     try:
         info = {"port": emulator.port, "ids": ids, "model": args.model, "baud": args.baud}
         if args.json:
@@ -169,8 +226,11 @@ def emulator_command(args) -> int:
             )
             print(f"  egoseek servo scan --port {emulator.port} --baud {args.baud}", flush=True)
             print("Ctrl-C to stop.", file=sys.stderr, flush=True)
-        while not stop.wait(0.5):
-            pass
+        while not stop.wait(0.05 if unplug_at else 0.5):
+            if unplug_at is not None and time.monotonic() >= unplug_at:
+                emulator.unplug()
+                print(f"unplugged {info['port']} (--unplug-after)", file=sys.stderr, flush=True)
+                unplug_at = None
     except KeyboardInterrupt:
         pass
     finally:

@@ -9,8 +9,9 @@ Like a real bus, the servos only hear a client whose line speed (the baud the SD
 port) matches their Baud Rate register; bytes are delivered with the wire time of the baud unless
 ``wire_time=False``; each reply waits the servo's Return Delay Time.
 
-Faults for tests (:class:`Faults`): dropped replies, replies with a bad CRC, extra delay, silent
-servos; :meth:`ServoEmulator.unplug` / :meth:`replug` make the port vanish and come back (on the
+Faults for tests and rehearsals (:class:`Faults`; ``egoseek servo-emulator --drop-rate ...``):
+dropped replies, replies with a bad CRC (each the next N, or each reply with a probability),
+extra delay, silent servos; :meth:`ServoEmulator.unplug` / :meth:`replug` make the port vanish and come back (on the
 same symlink path, as a USB adapter does under /dev/serial/by-id).
 """
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import random
 import select
 import termios
 import threading
@@ -41,6 +43,21 @@ class Faults:
     corrupt_replies: int = 0  # flip the CRC of the next N status packets
     delay_s: float = 0.0  # extra delay before every status packet
     silent_ids: set[int] = dataclasses.field(default_factory=set)  # these servos never answer
+    drop_rate: float = 0.0  # swallow each status packet with this probability
+    corrupt_rate: float = 0.0  # flip the CRC of each status packet with this probability
+    rng: random.Random = dataclasses.field(default_factory=lambda: random.Random(0))
+
+    def drops(self) -> bool:
+        if self.drop_replies > 0:
+            self.drop_replies -= 1
+            return True
+        return self.drop_rate > 0 and self.rng.random() < self.drop_rate
+
+    def corrupts(self) -> bool:
+        if self.corrupt_replies > 0:
+            self.corrupt_replies -= 1
+            return True
+        return self.corrupt_rate > 0 and self.rng.random() < self.corrupt_rate
 
 
 class ServoEmulator:
@@ -293,11 +310,11 @@ class ServoEmulator:
         faults = self.faults
         if servo.servo_id in faults.silent_ids:
             return
-        if faults.drop_replies > 0:
-            faults.drop_replies -= 1
+        if faults.drops():
+            self.stats["dropped"] = self.stats.get("dropped", 0) + 1
             return
-        if faults.corrupt_replies > 0:
-            faults.corrupt_replies -= 1
+        if faults.corrupts():
+            self.stats["corrupted"] = self.stats.get("corrupted", 0) + 1
             reply = reply[:-1] + bytes([reply[-1] ^ 0xFF])
         delay = servo.get(ct.RETURN_DELAY_TIME) * ct.RETURN_DELAY_UNIT_S + faults.delay_s
         if self.wire_time and baud:

@@ -51,6 +51,56 @@ def test_servo_emulator_process_prints_its_port_and_stops_on_sigterm(capsys):
         assert proc.wait(10) == 0
 
 
+def emulator_process(*flags: str) -> tuple[subprocess.Popen, dict]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "egoseek.cli", "servo-emulator", "--ids", "1", "--json", *flags],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    return proc, json.loads(proc.stdout.readline())
+
+
+def stop(proc: subprocess.Popen) -> None:
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(10) == 0
+
+
+@pytest.mark.parametrize("flag", ["--drop-rate", "--corrupt-rate"])
+def test_emulator_flags_that_lose_every_reply_leave_a_scan_empty(capsys, flag):
+    proc, info = emulator_process(flag, "1")
+    try:
+        code, out, _ = run(capsys, "servo", "scan", "--port", info["port"], "--baud", "1000000")
+        assert code == 1 and "no servos answered" in out
+    finally:
+        stop(proc)
+
+
+def test_emulator_error_bit_is_latched_for_the_sdk_to_read(capsys):
+    from egoseek.hardware.bus import Bus, open_port
+
+    proc, info = emulator_process("--error-bit", "1:overload", "--delay-ms", "1")
+    try:
+        bus = Bus(open_port(info["port"], 1_000_000))
+        try:
+            assert bus.read(1, ct.HARDWARE_ERROR_STATUS) == ct.OVERLOAD
+        finally:
+            bus.close()
+        code, out, _ = run(capsys, "servo", "reboot", "--port", info["port"], "--id", "1")
+        assert code == 0 and "rebooted" in out  # what a user does about it
+    finally:
+        stop(proc)
+
+
+def test_emulator_unplug_after_makes_the_port_vanish(tmp_path):
+    link = tmp_path / "ttyDXL"
+    proc, info = emulator_process("--link", str(link), "--unplug-after", "0.2")
+    try:
+        assert info["port"] == str(link)
+        assert "unplugged" in proc.stderr.readline()
+        assert not link.exists()
+    finally:
+        stop(proc)
+
+
 def test_scan_at_the_wrong_baud_finds_nothing(capsys, emulator):
     code, out, _ = run(capsys, "servo", "scan", "--port", emulator.port, "--baud", "57600")
     assert code == 1 and "no servos answered" in out
@@ -113,6 +163,11 @@ def test_reboot_clears_a_hardware_error(capsys, emulator):
         (["servo-emulator", "--ids", "1,x"], "--ids"),
         (["servo-emulator", "--link", "/etc/hostname"], "not a symlink"),
         (["servo-emulator", "--model", "ax-12a"], "unknown servo model"),
+        (["servo-emulator", "--drop-rate", "1.5"], "--drop-rate 1.5: give a probability in [0, 1]"),
+        (["servo-emulator", "--corrupt-rate", "nan"], "--corrupt-rate nan: give a probability"),
+        (["servo-emulator", "--delay-ms", "-3"], "--delay-ms -3.0: give a finite number >= 0"),
+        (["servo-emulator", "--error-bit", "7:overload"], "write ID:BIT with ID one of [1, 2]"),
+        (["servo-emulator", "--error-bit", "1:hot"], "BIT one of overload, overheating"),
         (
             ["servo", "calibrate", "--port", "P", "--config", "c.yaml", "--limits", "pan=1"],
             "MIN:MAX",
