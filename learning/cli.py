@@ -100,8 +100,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     search.add_argument("--rl-episodes", type=int, help="episodes per PPO iteration (16)")
     search.add_argument("--homes", dest="train_homes", type=int, help="training homes 0..N-1 (50)")
     search.add_argument("--teacher", choices=("exit", "target"),
-                        help="go labels: exit (default: where the way to the target enters unseen "
-                             "space on the student's own map) or target (the target's cell)")  # fmt: skip
+                        help="go labels: target (default: the target's cell) or exit (where the way "
+                             "to the target enters unseen space on the student's own map)")  # fmt: skip
     train.set_defaults(func=_guarded(cmd_train))
 
     ev = commands.add_parser("eval", help="evaluate a policy with the paper's protocol",

@@ -7,7 +7,9 @@ to go; clipped to the window's edge when farther) and, for the head, the same ce
 ``gaze_radius`` towards it when farther. The student sees only what the body senses
 (``goal_policy.sensed_inputs``), so to match the teacher it must learn where a target is likely
 to be given what the map shows so far: unexplored rooms, table tops not yet looked at, the
-mask's first glimpse. Each round plays ``episodes_per_round`` episodes in which each step is the
+mask's first glimpse. With ``teacher="exit"`` both labels aim instead at where the way to the
+target over the student's own map first enters unseen space (``exit_point``): which frontier
+to go through, a question the map can answer. Each round plays ``episodes_per_round`` episodes in which each step is the
 teacher's with probability ``beta ** round`` (round 0: all teacher), else the student's; every
 step's inputs are stored with the teacher's labels, and the network is trained on all the
 rounds so far (cross-entropy on both heatmaps). Each episode draws its odometry noise from
@@ -60,10 +62,11 @@ class SearchRecipe:
     height_noise: float = 0.0
     """Per-step camera height noise (m). The map takes the camera at its nominal height, so
     noise here puts the floor among the obstacles; evaluation has none."""
-    teacher: str = "exit"
-    """The go label: ``exit``, where the optimistic way over the student's own map to the
-    target first enters unknown space (the target itself once the way is all seen, or the
-    student has sighted it); ``target``, the target's cell whatever the map shows."""
+    teacher: str = "target"
+    """The go label: ``target``, the target's cell whatever the map shows (``search.pt``'s
+    recipe); ``exit``, where the optimistic way over the student's own map to the target first
+    enters unknown space (the target itself once the way is all seen, or the student has
+    sighted it). Measured side by side in docs/learning.md."""
     locked_tilt: float | None = None
     """None: the head moves. A tilt (rad): the head is locked at it, pan 0 (section 6.2's
     ablation, made fair: at -0.35 a 1.65 m camera still sees table tops ahead; level it does
