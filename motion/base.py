@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -135,8 +136,11 @@ class MotionGenerator(ABC):
     parents: np.ndarray = np.zeros(0, dtype=np.int32)  # parent index per joint, -1 for the root
     footprint_radius: float = 0.25  # metres: the disc the body occupies on the floor
     camera_height: float = 1.5  # nominal camera height above the floor
-    foot_names: tuple[str, ...] = ()  # names of the contact points, order of chunk.contacts
+    foot_names: tuple[str, ...] = ()  # joints that touch the floor, the order of chunk.contacts
+    plan_margin: float = 0.0  # m: how far the body strays from a plan (plans keep it clear too)
     holonomic: bool = True  # can step sideways; False: plans for it should not either
+    wheeled: bool = False  # its contacts roll (wheels): foot skating does not apply
+    uses_clearance: bool = False  # keeps its own footprint off furniture (``keep_free``)
     max_speed: float = math.inf  # m/s: the root's speed limit (abstract:body's forward step)
 
     @abstractmethod
@@ -152,6 +156,17 @@ class MotionGenerator(ABC):
     @abstractmethod
     def root(self) -> np.ndarray:
         """The current ``[x, y, yaw, camera height]``."""
+
+    def keep_free(self, clearance: Callable[[np.ndarray], np.ndarray] | None) -> None:
+        """The scene's clearance (``xy[N, 2] -> [N]``, metres to the nearest furniture) for a
+        generator that keeps its own footprint out of furniture (``uses_clearance``: pfnn);
+        the others ignore it (they follow plans exactly, and plans are free)."""
+
+
+def plan_radius(generator: MotionGenerator, abstract_radius: float = 0.25) -> float:
+    """The clearance plans for ``generator`` keep from furniture: its footprint plus how far it
+    strays from a plan (``plan_margin``), and never less than the abstract agent's radius."""
+    return max(abstract_radius, generator.footprint_radius + generator.plan_margin)
 
 
 GENERATORS = ("fetch", "biped", "pfnn")

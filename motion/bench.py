@@ -29,7 +29,7 @@ def inprocess_steps_per_s(
     from egoseek.sim.agent import AbstractAgent, AgentConfig
     from egoseek.sim.task import SearchEnv
 
-    from .base import make_generator
+    from .base import make_generator, plan_radius
     from .replanner import Replanner, ReplannerConfig, abstract_step, policy_callable
 
     gen = make_generator(character)
@@ -37,7 +37,7 @@ def inprocess_steps_per_s(
     _, info = env.reset(seed=seed)
     policy = load_policy(policy_name, seed=seed)
     policy.reset(info)
-    radius = max(AgentConfig().radius, gen.footprint_radius)
+    radius = plan_radius(gen, AgentConfig().radius)
     agent = AbstractAgent(env.scene.free_space, AgentConfig(radius=radius))
     replanner = Replanner(
         env.render_state, policy_callable(policy, body_radius=radius), abstract_step(agent), gen,

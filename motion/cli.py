@@ -25,9 +25,13 @@ BENCH_EXAMPLES = """examples:
   egoseek bench motion                       # fetch and biped
   egoseek bench motion --pfnn-weights ~/pfnn/network --json
 
-For each generator: the time to generate one abstract step (9 frames at 60 Hz) and the tracking
-error at the end of a straight line (0.8 m/s), a turn on the spot (1 rad/s to 90 deg) and an arc
-(r = 2 m, 0.8 m/s), each 24 steps (3.6 s). fetch runs in its default 'direct' mode."""
+For each generator, following five plans of 24 steps (3.6 s) from rest: a straight line
+(0.8 m/s), a turn on the spot (1 rad/s to 90 deg), an arc (r = 2 m, 0.8 m/s), a side-step and a
+back-step (0.66 m/s): the position and heading error at the end of each, the sway (the farthest
+the root strays from a plan's path), foot skating (the mean horizontal speed of the feet while
+on the floor, cm/s; not for fetch's wheels) and the time to generate one abstract step (9 frames
+at 60 Hz). With --pfnn-weights, pfnn is measured as shipped and, beside it, without its foot
+locking and without any correction (the network alone). fetch runs in its 'direct' mode."""
 
 
 BENCH_PIPELINE_EXAMPLES = """examples:
@@ -138,7 +142,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         formatter_class=fmt,
     )
     bm.add_argument("--pfnn-weights", help="also measure pfnn with the weights in this folder")
-    bm.add_argument("--repeats", type=int, default=3, help="timed runs per case (3)")
+    bm.add_argument("--repeats", type=int, default=3, help="timed runs per plan (3)")
     bm.add_argument("--json", action="store_true", help="print JSON")
     bm.set_defaults(func=_guarded(cmd_bench_motion))
 
@@ -291,56 +295,53 @@ def cmd_eval_fullbody(args: argparse.Namespace) -> int:
     return 0
 
 
-def _bench_plans() -> dict:
-    import numpy as np
+PFNN_VARIANTS = {  # bench rows beside pfnn: the same network without the keeping-to-the-plan
+    "pfnn (no foot lock)": {"foot_lock": False},
+    "pfnn (uncorrected)": {"root_correction": False, "foot_lock": False},
+}
+PLAN_NAMES = ("line", "turn", "arc", "side", "back")
 
-    from .base import STEP_DT
 
-    t = np.arange(25) * STEP_DT
-    line, turn, arc = np.zeros((25, 6)), np.zeros((25, 6)), np.zeros((25, 6))
-    line[:, 0] = 0.8 * t
-    turn[:, 2] = np.minimum(1.0 * t, np.pi / 2)
-    arc[:, 0], arc[:, 1], arc[:, 2] = 2 * np.sin(0.4 * t), 2 * (1 - np.cos(0.4 * t)), 0.4 * t
-    return {"line": line, "turn": turn, "arc": arc}
+def _bench_generators(weights: str | None) -> dict:
+    from .base import make_generator
+    from .pfnn import PFNNWeightsError
+
+    rows = {"fetch": {}, "biped": {}}
+    if weights:
+        rows.update({"pfnn": {}, **PFNN_VARIANTS})
+    generators = {}
+    for label, options in rows.items():
+        try:
+            generators[label] = make_generator(label.split()[0], pfnn_weights=weights, **options)
+        except (PFNNWeightsError, ValueError) as exc:
+            raise CliError(str(exc)) from None
+    return generators
 
 
 def cmd_bench_motion(args: argparse.Namespace) -> int:
-    import time
+    import math
 
-    import numpy as np
+    from .measures import measure
 
-    from .base import make_generator, wrap_angle
-    from .pfnn import PFNNWeightsError
-
-    names = ["fetch", "biped"] + (["pfnn"] if args.pfnn_weights else [])
     results = {}
-    for name in names:
-        try:
-            gen = make_generator(name, pfnn_weights=args.pfnn_weights)
-        except (PFNNWeightsError, ValueError) as exc:
-            raise CliError(str(exc)) from None
-        row = {}
-        elapsed = []
-        for case, plan in _bench_plans().items():
-            for _ in range(max(args.repeats, 1)):
-                gen.reset(plan[0])
-                start = time.perf_counter()
-                chunk = gen.generate(plan, 24)
-                elapsed.append((time.perf_counter() - start) / 24)
-            row[f"{case}_position_error_m"] = float(
-                np.linalg.norm(chunk.roots[-1, :2] - plan[24, :2])
-            )
-            row[f"{case}_yaw_error_rad"] = float(abs(wrap_angle(chunk.roots[-1, 2] - plan[24, 2])))
-        row["ms_per_step"] = 1000 * float(np.median(elapsed))
-        results[name] = row
+    for label, gen in _bench_generators(args.pfnn_weights).items():
+        results[label] = measure(gen, repeats=args.repeats)
+        if gen.wheeled:  # wheels roll on the floor: skating does not apply
+            results[label]["skating_cm_s"] = None
     if args.json:
         print(json.dumps(results, indent=2))
         return 0
-    keys = list(next(iter(results.values())))
-    print("| generator | " + " | ".join(keys) + " |")
-    print("|---|" + "---:|" * len(keys))
-    for name, row in results.items():
-        print(f"| {name} | " + " | ".join(f"{row[k]:.3f}" for k in keys) + " |")
+    print("| generator | " + " | ".join(PLAN_NAMES) + " | sway | skating | ms per step |")
+    print("|---|" + "---|" * len(PLAN_NAMES) + "---:|---:|---:|")
+    for label, row in results.items():
+        cells = [
+            f"{row[f'{p}_position_error_m']:.3f} m, {row[f'{p}_yaw_error_rad']:.3f} rad"
+            for p in PLAN_NAMES
+        ]
+        skating = row["skating_cm_s"]
+        skate = "-" if skating is None or math.isnan(skating) else f"{skating:.1f} cm/s"
+        cells += [f"{row['sway_m']:.3f} m", skate, f"{row['ms_per_step']:.2f}"]
+        print(f"| {label} | " + " | ".join(cells) + " |")
     return 0
 
 

@@ -30,7 +30,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from .base import STEP_DT, MotionGenerator
+from .base import STEP_DT, MotionGenerator, plan_radius
 from .replanner import (
     Replanner,
     ReplannerConfig,
@@ -114,7 +114,7 @@ def run_episode(
     _, info = env.reset(seed=seed)
     policy.reset(info)
     base = env.agent_config or AgentConfig()
-    radius = max(base.radius, generator.footprint_radius)  # plans free for the footprint too
+    radius = plan_radius(generator, base.radius)  # plans free for the footprint (and its sway)
     agent = AbstractAgent(env.scene.free_space, AgentConfig(**{**asdict(base), "radius": radius}))
     replanner = Replanner(
         env.render_state,
@@ -171,7 +171,7 @@ def abstract_body(generator: MotionGenerator, base=None, limits=BODY_LIMITS):
         forward = min(forward, generator.max_speed * STEP_DT)
     if "sidesteps" in limits and not generator.holonomic:
         lateral = 0.0
-    radius = max(base.radius, generator.footprint_radius) if "footprint" in limits else base.radius
+    radius = plan_radius(generator, base.radius) if "footprint" in limits else base.radius
     return replace(base, radius=radius, max_step=(forward, lateral, *rest))
 
 

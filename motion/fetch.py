@@ -89,6 +89,7 @@ class FetchGenerator(MotionGenerator):
     parents = np.array([j[1] for j in JOINTS], dtype=np.int32)
     foot_names = ("wheel_left", "wheel_right")
     holonomic = False  # a differential drive
+    wheeled = True
 
     def __init__(self, **config):
         self.config = FetchConfig(**config)

@@ -33,27 +33,29 @@ from egoseek.messages import (
     Plan,
 )
 
-from .base import MotionChunk, MotionGenerator, check_plan
+from .base import MotionChunk, MotionGenerator, check_plan, plan_radius
 from .replanner import Replanner
 
 
-def nominal(name: str) -> tuple[float, float, bool]:
-    """``(footprint radius, camera height, holonomic)`` of a generator, without loading weights."""
+def nominal(name: str) -> tuple[float, float, bool, float]:
+    """``(footprint radius, camera height, holonomic, plan margin)`` of a generator, without
+    loading weights."""
     if name == "fetch":
         from .fetch import FetchConfig, FetchGenerator
 
         c = FetchConfig()
-        return c.footprint_radius, c.camera_height, FetchGenerator.holonomic
+        return c.footprint_radius, c.camera_height, FetchGenerator.holonomic, 0.0
     if name == "biped":
         from .biped import BipedGenerator
 
         g = BipedGenerator()
-        return g.footprint_radius, g.camera_height, g.holonomic
+        return g.footprint_radius, g.camera_height, g.holonomic, g.plan_margin
     if name == "pfnn":
         from .pfnn import PFNNConfig, PFNNGenerator
 
+        c = PFNNConfig()
         # 1.48 m: the measured standing eye height of the model (Head joint + 8 cm)
-        return PFNNConfig().footprint_radius, 1.48, PFNNGenerator.holonomic
+        return c.footprint_radius, 1.48, PFNNGenerator.holonomic, c.sway
     raise ValueError(f"unknown motion generator {name!r}")
 
 
@@ -66,7 +68,7 @@ class GeneratorClient(MotionGenerator):
 
     def __init__(self, name: str, call: Callable[[GenerateRequest], GenerateReply]):
         self.name = name
-        self.footprint_radius, self.camera_height, self.holonomic = nominal(name)
+        self.footprint_radius, self.camera_height, self.holonomic, self.plan_margin = nominal(name)
         self._call = call
         self._reset_at: np.ndarray | None = None
         self._root = np.zeros(4)
@@ -309,7 +311,7 @@ def build_replanner(node, p: dict) -> tuple[Replanner, Callable[[], tuple[int, n
         p["character"], lambda req: generate_client.call(req, timeout=max(timeout, 10.0))
     )
     scene = load_scene(p["scene_path"]) if p["scene_path"] else make_home(int(p["scene_seed"]))
-    radius = max(AgentConfig().radius, generator.footprint_radius)  # plans, path hints: fit it
+    radius = plan_radius(generator, AgentConfig().radius)  # plans, path hints: fit it
     episode = {"current": 0}
 
     def act(obs: dict, state: np.ndarray, imagine: str = "") -> np.ndarray:

@@ -1,172 +1,79 @@
 """``pfnn``: the Phase-Functioned Neural Network (Holden, Komura, Saito 2017) following plans.
 
-The network's weights are *not* part of egoseek (their licence allows academic and
-non-commercial use only): the user names a directory holding the published files
-(``--pfnn-weights DIR``, layout in ``WEIGHT_FILES`` and docs/motion.md). They load lazily, once
-per process, into stacked float32 arrays (50 phases x 3 layers, about 118 MB), so a forward pass
-is three matrix-vector products.
+The weights are the user's (``--pfnn-weights DIR``; loading and checks in ``pfnn_weights``).
+Each 1/60 s frame does what the authors' demo does, with the plan in place of the gamepad, and
+then keeps the character on the plan:
 
-Each 1/60 s frame does what the authors' demo does, with the plan in place of the gamepad:
-
-1. the future half of the 120-frame trajectory is blended toward the plan (positions by their
-   frame-to-frame deltas, the plan's own drift-corrected path; facing toward the plan's yaw),
-   and the gait weights go to ``stand`` when the plan stops and ``walk`` when it moves;
-2. the input vector is assembled: 12 trajectory samples (positions, directions, gaits) in the
-   root frame, the previous joint positions and velocities relative to the previous root,
-   and flat-floor terrain heights (zeros);
-3. the network runs at phase index ``floor(50 * phase / 2pi)`` (the "constant" mode);
-4. the output moves the root (velocity, angular velocity, scaled by how much the character
-   stands), replaces the future trajectory, gives the joints, and advances the phase by
+1. **Trajectory from the plan.** The future half of the 120-frame trajectory is blended toward
+   the plan (positions by their frame-to-frame deltas along the plan's path, with the drift from
+   the plan removed over ``correction_time``; facing toward the plan's yaw), and the gait
+   weights go to ``stand`` when the plan stops and ``walk`` when it moves or turns.
+2. The input vector is assembled: 12 trajectory samples (positions, directions, gaits) in the
+   root frame, the previous joint positions and velocities relative to the previous root, and
+   flat-floor terrain heights (zeros); the network runs at phase index ``floor(50 phase / 2pi)``.
+3. The output moves the root (velocity, angular velocity, scaled by how much the character
+   stands), replaces the future trajectory, gives the joints and advances the phase by
    ``(stand * 0.9 + 0.1) * 2pi * Y[3]``.
+4. **Bounded root correction** (``root_correction``): the network follows its trajectory input
+   only roughly (it ends a 3.6 s line 0.15 m off), so the root, with the whole body, is moved a
+   part of the way to where the plan is now, by at most ``correction_ratio`` of the network's own
+   speed plus ``correction_floor`` (the same for turning). What it costs in foot sliding is
+   taken up by 5.
+5. **Foot locking** (``foot_lock``, :mod:`egoseek.motion.footlock`): planted feet are pinned on
+   the displayed pose and the legs bent to reach them; the network reads its own joints.
 
 PFNN's frame is Y up, Z forward, X left, in centimetres; ours is Z up, X forward, metres:
-``world (X, Y, Z) = (z, x, y) / 100`` in the root's frame. No foot-locking IK is run, so feet
-may slide a little (the demo's IK pass is not reproduced).
+``world (X, Y, Z) = (z, x, y) / 100`` in the root's frame.
 """
 
 from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from .base import FRAME_DT, FRAMES_PER_STEP, MotionChunk, MotionGenerator, PlanPath, check_plan
 from .base import wrap_angle as wrap
+from .footlock import FootLock
+from .pfnn_weights import (  # noqa: F401  (re-exported: the loader's names)
+    JOINT_NAMES,
+    NJ,
+    OUT_POS,
+    WEIGHT_FILES,
+    XDIM,
+    PFNNWeights,
+    PFNNWeightsError,
+    load_weights,
+)
 
-XDIM, YDIM, HDIM, PHASES, NJ = 342, 311, 512, 50, 31
 W = 12  # trajectory samples in the input: every 10th of 120 frames, index 6 is "now"
 LENGTH, NOW = 120, 60
-
-# file -> shape (per phase where the name has {:03d})
-WEIGHT_FILES = {
-    "W0_{:03d}.bin": (HDIM, XDIM),
-    "W1_{:03d}.bin": (HDIM, HDIM),
-    "W2_{:03d}.bin": (YDIM, HDIM),
-    "b0_{:03d}.bin": (HDIM,),
-    "b1_{:03d}.bin": (HDIM,),
-    "b2_{:03d}.bin": (YDIM,),
-    "Xmean.bin": (XDIM,),
-    "Xstd.bin": (XDIM,),
-    "Ymean.bin": (YDIM,),
-    "Ystd.bin": (YDIM,),
-    "character_parents.bin": (NJ,),
-}
-
-# The 31 joints of the PFNN character (the CMU skeleton its data was retargeted to).
-JOINT_NAMES = (
-    "Hips", "LHipJoint", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase",
-    "RHipJoint", "RightUpLeg", "RightLeg", "RightFoot", "RightToeBase",
-    "LowerBack", "Spine", "Spine1", "Neck", "Neck1", "Head",
-    "LeftShoulder", "LeftArm", "LeftForeArm", "LeftHand", "LeftFingerBase", "LeftHandIndex1", "LThumb",
-    "RightShoulder", "RightArm", "RightForeArm", "RightHand", "RightFingerBase", "RightHandIndex1", "RThumb",
-)  # fmt: skip
 HEAD = JOINT_NAMES.index("Head")
-FEET = (JOINT_NAMES.index("LeftFoot"), JOINT_NAMES.index("RightFoot"))
+LEGS = tuple(
+    tuple(JOINT_NAMES.index(side + part) for part in ("UpLeg", "Leg", "Foot", "ToeBase"))
+    for side in ("Left", "Right")
+)
+PROBE = 0.04  # m: the span of the central differences that find the way out of furniture
+CONTACT_POINTS = ("LeftFoot", "LeftToeBase", "RightFoot", "RightToeBase")  # Y[4:8]: heel, toe
 
 # Offsets in the output vector Y
+OUT_CONTACTS = 4
 OUT_TRAJ = 8  # 6 future samples x (pos x, pos z, dir x, dir z), 6 values each block
-OUT_POS = 8 + 4 * 6
 OUT_VEL = OUT_POS + NJ * 3
 # offsets in the input vector X
 IN_GAIT = 4 * W
 IN_JOINTS = 10 * W
 
 
-class PFNNWeightsError(ValueError):
-    """The weights directory is missing, incomplete or holds files of the wrong size."""
-
-
-def _layout_help() -> str:
-    return (
-        "expected the PFNN demo's network folder: W0_000.bin..W0_049.bin (512x342), "
-        "W1_*.bin (512x512), W2_*.bin (311x512), b0_*/b1_* (512), b2_* (311), "
-        "Xmean/Xstd (342), Ymean/Ystd (311), character_parents.bin (31), raw little-endian "
-        "float32 (see docs/motion.md)"
-    )
-
-
-def _read(directory: Path, name: str, shape: tuple[int, ...]) -> np.ndarray:
-    path = directory / name
-    expected = int(np.prod(shape)) * 4
-    if not path.is_file():
-        raise PFNNWeightsError(f"PFNN weights: {path} is missing; {_layout_help()}")
-    size = path.stat().st_size
-    if size != expected:
-        raise PFNNWeightsError(
-            f"PFNN weights: {path} has {size} bytes, expected {expected} "
-            f"({'x'.join(map(str, shape))} float32); {_layout_help()}"
-        )
-    return np.fromfile(path, dtype="<f4").reshape(shape)
-
-
-@dataclass(frozen=True)
-class PFNNWeights:
-    """The network, stacked per phase: ``W0[50, 512, 342]`` and so on."""
-
-    W0: np.ndarray
-    W1: np.ndarray
-    W2: np.ndarray
-    b0: np.ndarray
-    b1: np.ndarray
-    b2: np.ndarray
-    Xmean: np.ndarray
-    Xstd: np.ndarray
-    Ymean: np.ndarray
-    Ystd: np.ndarray
-    parents: np.ndarray
-
-    def forward(self, x: np.ndarray, phase: float) -> np.ndarray:
-        """``Y`` for input ``X[342]`` at ``phase`` (radians): constant mode, ELU, denormalised."""
-        i = int(PHASES * (phase % (2 * math.pi)) / (2 * math.pi)) % PHASES
-        h = _elu(self.W0[i] @ ((x - self.Xmean) / self.Xstd) + self.b0[i])
-        h = _elu(self.W1[i] @ h + self.b1[i])
-        return (self.W2[i] @ h + self.b2[i]) * self.Ystd + self.Ymean
-
-
-def _elu(x: np.ndarray) -> np.ndarray:
-    return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
-
-
-_CACHE: dict[str, PFNNWeights] = {}
-
-
-def load_weights(directory: str | os.PathLike) -> PFNNWeights:
-    """Load (once per process) the PFNN weights from ``directory``; clear errors if not there."""
-    directory = Path(directory).expanduser()
-    if not directory.is_dir():
-        raise PFNNWeightsError(
-            f"PFNN weights: {directory} is not a directory; pass --pfnn-weights DIR; "
-            f"{_layout_help()}"
-        )
-    key = str(directory.resolve())
-    if key in _CACHE:
-        return _CACHE[key]
-    arrays = {}
-    for pattern, shape in WEIGHT_FILES.items():
-        name = pattern.split("_{")[0] if "{" in pattern else pattern.removesuffix(".bin")
-        if "{" in pattern:
-            arrays[name] = np.stack(
-                [_read(directory, pattern.format(i), shape) for i in range(PHASES)]
-            )
-        else:
-            arrays[name] = _read(directory, pattern, shape)
-    parents = arrays.pop("character_parents").astype(np.int32)
-    weights = PFNNWeights(parents=parents, **arrays)
-    if weights.Xstd.min() <= 0 or weights.Ystd.min() <= 0:
-        raise PFNNWeightsError(f"PFNN weights: Xstd/Ystd in {directory} hold zeros or negatives")
-    _CACHE[key] = weights
-    return weights
-
-
 @dataclass
 class PFNNConfig:
-    """How the plan steers the network."""
+    """How the plan steers the network, and how the character is kept on it."""
 
-    bias_pos: float = 2.0
-    """How fast the future positions bend toward the plan (the demo's 'responsive' 2.0)."""
+    bias_pos: float = 4.0
+    """How fast the future positions bend toward the plan (the demo's 'responsive' is 2.0)."""
     bias_dir: float = 5.0
     """How fast the future facing turns toward the plan's yaw (the demo's 'responsive' 5.0)."""
     gait_smooth: float = 0.1
@@ -177,13 +84,36 @@ class PFNNConfig:
     """Below this plan speed (m/s; the demo's 0.1 cm a frame)..."""
     stand_turn_rate: float = 0.3
     """...and turns slower than this (rad/s); faster turns on the spot use the walk gait."""
-    correction_time: float = 1.0
+    correction_time: float = 0.5
     """Drift from the plan is removed from the desired future over this many seconds."""
+    root_correction: bool = True
+    """Move the root toward the plan after each frame, within the bounds below."""
+    correction_rate: float = 10.0
+    """Part of the root's distance (and heading error) from the plan removed per second."""
+    correction_ratio: float = 0.5
+    """The correction's speed is at most this fraction of the network's own root speed..."""
+    correction_floor: float = 0.05
+    """...plus this (m/s), so a standing character is only nudged."""
+    turn_correction_floor: float = 0.1
+    """The same bound for the heading: ``correction_ratio`` of the turn rate plus this (rad/s)."""
+    foot_lock: bool = True
+    """Pin planted feet on the displayed pose (:class:`~egoseek.motion.footlock.FootLock`)."""
+    release_frames: int = 10
+    """Frames over which a lifted foot returns to where the network puts it."""
+    contact_threshold: float = 0.5
+    """A heel or toe is planted when its contact output exceeds this."""
     warmup_frames: int = 60
     """Frames run standing still after ``reset`` so the pose settles."""
     pan_limits: tuple[float, float] = (-1.4, 1.4)
     tilt_limits: tuple[float, float] = (-1.0, 0.9)
     footprint_radius: float = 0.25
+    """The disc the body occupies on the floor (m): shoulders and swinging arms."""
+    push_speed: float = 0.2
+    """With the scene's clearance (``keep_free``), a root whose footprint overlaps furniture
+    stops moving into it and is pushed out at up to this speed (m/s)."""
+    sway: float = 0.05
+    """How far the root strays from the plan within a chunk (m), measured (``egoseek bench
+    motion``, ``measures.plan_sway``): plans for PFNN keep ``footprint_radius + sway`` clear."""
     eye_above_head_joint: float = 0.08
     """The camera (eyes) sits this far above PFNN's Head joint (m)."""
 
@@ -209,20 +139,44 @@ def _world(local_xz: np.ndarray, yaw: float) -> np.ndarray:
     return np.stack([fwd * c - left * s, fwd * s + left * c], axis=-1)
 
 
+def _turn(xy: np.ndarray, yaw: float) -> np.ndarray:
+    """World xy vectors rotated by ``yaw``."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], axis=-1)
+
+
+@dataclass
+class _Rest:
+    """The settled standing state after ``warmup_frames``, at the origin facing +x."""
+
+    traj_pos: np.ndarray
+    traj_yaw: np.ndarray
+    gait: np.ndarray
+    phase: float
+    joints: np.ndarray
+    joint_vel: np.ndarray
+    contacts: np.ndarray
+
+
 class PFNNGenerator(MotionGenerator):
     """PFNN driven by abstract plans (see the module docstring)."""
 
     name = "pfnn"
     joint_names = JOINT_NAMES
-    foot_names = ("LeftFoot", "RightFoot")
+    foot_names = CONTACT_POINTS
+    uses_clearance = True
 
     def __init__(self, weights_dir: str | os.PathLike, **config):
         self.config = PFNNConfig(**config)
         self.net = load_weights(weights_dir)
         self.parents = self.net.parents
         self.footprint_radius = self.config.footprint_radius
+        self.plan_margin = self.config.sway
         self.scale_pos = _scale(self.config.bias_pos)[:, None]
         self.scale_dir = _scale(self.config.bias_dir)
+        self.lock = FootLock(LEGS, self.config.release_frames)
+        self.clearance: Callable[[np.ndarray], np.ndarray] | None = None
+        self._rest = self._settle()
         self.reset(np.zeros(6))
         self.camera_height = float(self.root[3])
 
@@ -234,21 +188,39 @@ class PFNNGenerator(MotionGenerator):
         eye = self.joints[HEAD, 2] + self.config.eye_above_head_joint
         return np.array([x, y, self.traj_yaw[NOW], eye])
 
+    def keep_free(self, clearance: Callable[[np.ndarray], np.ndarray] | None) -> None:
+        self.clearance = clearance
+
     def reset(self, state: np.ndarray) -> None:
+        """Stand at ``state``: the settled standing pose, moved there (no network run)."""
         state = np.asarray(state, dtype=np.float64)
-        self.traj_pos = np.tile(state[:2], (LENGTH, 1))  # world metres
-        self.traj_yaw = np.full(LENGTH, float(wrap(state[2])))
+        xy, yaw, rest = state[:2], float(wrap(state[2])), self._rest
+        self.traj_pos = xy + _turn(rest.traj_pos, yaw)
+        self.traj_yaw = wrap(rest.traj_yaw + yaw)
+        self.gait, self.phase = rest.gait.copy(), rest.phase
+        self.joints = np.column_stack([xy + _turn(rest.joints[:, :2], yaw), rest.joints[:, 2]])
+        self.joint_vel = np.column_stack([_turn(rest.joint_vel[:, :2], yaw), rest.joint_vel[:, 2]])
+        self.contacts = rest.contacts.copy()
+        self.head = self._clamp_head(state[4:6])
+        self.lock.reset()
+        self.shown = self._display()
+
+    def _settle(self) -> _Rest:
+        """Run the network standing still at the origin until the pose settles."""
+        self.traj_pos = np.zeros((LENGTH, 2))
+        self.traj_yaw = np.zeros(LENGTH)
         self.gait = np.zeros((LENGTH, 6))  # stand, walk, jog, crouch, jump, bump
         self.phase = 0.0
-        self.head = self._clamp_head(state[4:6])
-        y = self.net.Ymean
-        self.joints = self._joints_world(y[OUT_POS : OUT_POS + NJ * 3], state[:2], state[2])
+        self.joints = self._joints_world(self.net.Ymean[OUT_POS : OUT_POS + NJ * 3], np.zeros(2), 0)
         self.joint_vel = np.zeros((NJ, 3))
-        self.contacts = np.ones(2)
-        still = np.tile(state, (2, 1))
-        path = PlanPath(still)
+        self.contacts = np.ones(4, bool)
+        path = PlanPath(np.zeros((2, 6)))
         for _ in range(self.config.warmup_frames):
             self._frame(path, 0.0)
+        return _Rest(
+            self.traj_pos.copy(), self.traj_yaw.copy(), self.gait.copy(), self.phase,
+            self.joints.copy(), self.joint_vel.copy(), self.contacts.copy(),
+        )  # fmt: skip
 
     def generate(self, states: np.ndarray, M: int, dense: bool = False) -> MotionChunk:
         states = check_plan(states, M)
@@ -257,30 +229,39 @@ class PFNNGenerator(MotionGenerator):
         for k in range(M * FRAMES_PER_STEP):
             t = (k + 1) * FRAME_DT
             self._frame(path, t)
+            self.shown = self._display()
             self.head = self._clamp_head(path.at(t)[4:6])
             roots.append(self.root)
-            joints.append(self.joints.copy())
-            contacts.append(self.contacts.copy())
+            joints.append(self.shown)
+            contacts.append(self.contacts)
         last = slice(FRAMES_PER_STEP - 1, None, FRAMES_PER_STEP)
-        roots_a, joints_a = np.array(roots), np.array(joints)
+        roots_a, joints_a = np.array(roots), np.array(joints, np.float32)
+        contacts_a = np.array(contacts, np.float64)
         head = np.array([self._clamp_head(s[4:6]) for s in states[1 : M + 1]])
         return MotionChunk(
-            roots_a[last],
-            joints_a[last].astype(np.float32),
-            np.array(contacts, dtype=np.float64)[last],
-            head,
-            roots_a if dense else None,
-            joints_a.astype(np.float32) if dense else None,
-            np.array(contacts, dtype=np.float64) if dense else None,
-        )
+            roots_a[last], joints_a[last], contacts_a[last], head,
+            roots_a if dense else None, joints_a if dense else None, contacts_a if dense else None,
+        )  # fmt: skip
+
+    def _display(self) -> np.ndarray:
+        """The pose shown (and returned): the network's joints with planted feet pinned."""
+        if not self.config.foot_lock:
+            return self.joints.copy()
+        return self.lock.apply(self.joints, self.contacts)
 
     # -- one frame -----------------------------------------------------------------------------
 
     def _frame(self, path: PlanPath, t: float) -> None:
-        """Steer the trajectory toward the plan at time ``t``, run the network, apply it."""
+        """Steer the trajectory toward the plan at time ``t``, run the network, apply it, and
+        correct the root toward the plan."""
+        before = self.traj_pos[NOW].copy(), float(self.traj_yaw[NOW])
         self._steer(path, t)
         y = self.net.forward(self._input(), self.phase)
         self._apply(y)
+        if self.config.root_correction:
+            self._correct(path.at(t), *before)
+        if self.clearance is not None:
+            self._keep_out(before[0])
 
     def _steer(self, path: PlanPath, t: float) -> None:
         """Blend the future trajectory and the gait toward the plan (the demo's joystick part)."""
@@ -334,7 +315,7 @@ class PFNNGenerator(MotionGenerator):
         vel_world = np.column_stack([_world(vel[:, [0, 2]], yaw), vel[:, 1]])
         self.joints = (self.joints + vel_world) * (1 - c.joint_smooth) + predicted * c.joint_smooth
         self.joint_vel = vel_world
-        self.contacts = np.array([max(y[4], y[5]), max(y[6], y[7])]) > 0.5
+        self.contacts = y[OUT_CONTACTS : OUT_CONTACTS + 4] > c.contact_threshold
         # the past slides by one frame
         self.traj_pos[:NOW] = self.traj_pos[1 : NOW + 1]
         self.traj_yaw[:NOW] = self.traj_yaw[1 : NOW + 1]
@@ -356,6 +337,55 @@ class PFNNGenerator(MotionGenerator):
         yaw, root = float(self.traj_yaw[NOW]), self.traj_pos[NOW]
         self.traj_pos[NOW + 1 :] = root + _world(lerp[:2].T / 100.0, yaw)
         self.traj_yaw[NOW + 1 :] = wrap(yaw + np.arctan2(lerp[2], lerp[3]))
+
+    # -- keeping to the plan -------------------------------------------------------------------
+
+    def _correct(self, ref: np.ndarray, before_xy: np.ndarray, before_yaw: float) -> None:
+        """Move the body part of the way to the plan's ``ref`` row, bounded by the network's
+        own speed and turn rate this frame (``PFNNConfig.correction_*``)."""
+        c = self.config
+        gain = min(c.correction_rate * FRAME_DT, 1.0)
+        root, yaw = self.traj_pos[NOW], float(self.traj_yaw[NOW])
+        speed = float(np.linalg.norm(root - before_xy)) / FRAME_DT
+        step = (ref[:2] - root) * gain
+        bound = (c.correction_ratio * speed + c.correction_floor) * FRAME_DT
+        length = float(np.linalg.norm(step))
+        if length > bound:
+            step *= bound / length
+        rate = abs(float(wrap(yaw - before_yaw))) / FRAME_DT
+        turn_bound = (c.correction_ratio * rate + c.turn_correction_floor) * FRAME_DT
+        turn = float(np.clip(float(wrap(ref[2] - yaw)) * gain, -turn_bound, turn_bound))
+        self._move_body(step, turn)
+
+    def _move_body(self, step: np.ndarray, turn: float) -> None:
+        """Turn the body by ``turn`` about the root, then move it by ``step``: the root, the
+        future trajectory and the joints (the past stays where it was walked)."""
+        root = self.traj_pos[NOW].copy()
+        self.traj_pos[NOW + 1 :] = root + _turn(self.traj_pos[NOW + 1 :] - root, turn)
+        self.traj_pos[NOW:] += step
+        self.traj_yaw[NOW:] = wrap(self.traj_yaw[NOW:] + turn)
+        self.joints[:, :2] = root + step + _turn(self.joints[:, :2] - root, turn)
+        self.joint_vel[:, :2] = _turn(self.joint_vel[:, :2], turn)
+
+    def _keep_out(self, before_xy: np.ndarray) -> None:
+        """Where the footprint overlaps furniture, cancel this frame's move into it and push
+        out by at most ``push_speed``: the root never goes deeper (the demo's wall collision)."""
+        c, root = self.config, self.traj_pos[NOW]
+        h = 0.5 * PROBE
+        probe = root + np.array([[0, 0], [h, 0], [-h, 0], [0, h], [0, -h]])
+        d = self.clearance(probe)
+        depth = self.footprint_radius - d[0]
+        if depth <= 0:
+            return
+        grad = np.array([d[1] - d[2], d[3] - d[4]])
+        norm = float(np.linalg.norm(grad))
+        if norm < 1e-9:
+            return
+        out = grad / norm
+        inward = min(float((root - before_xy) @ out), 0.0)
+        self._move_body(out * (min(depth, c.push_speed * FRAME_DT) - inward), 0.0)
+
+    # -- helpers -------------------------------------------------------------------------------
 
     def _joints_world(self, local: np.ndarray, root_xy: np.ndarray, yaw: float) -> np.ndarray:
         """Y's joint positions (cm, root frame x left, y up, z forward) -> world metres."""

@@ -14,7 +14,8 @@ evaluation and over services in the replanner node.
   included: plans stay collision-free for the abstract body);
 - ``generator``: a :class:`~egoseek.motion.base.MotionGenerator`;
 - ``clearance(xy[N, 2]) -> [N]`` (optional): distance to the nearest obstacle footprint, e.g.
-  ``scene.free_space.clearance``, to catch the character's footprint penetrating furniture.
+  ``scene.free_space.clearance``, to catch the character's footprint penetrating furniture (a
+  generator that keeps its own footprint out of furniture, pfnn, is given it too).
 
 One :meth:`Replanner.cycle` is Algorithm 1 (line numbers in the comments):
 
@@ -164,6 +165,7 @@ class Replanner:
         self.generator = generator
         self.config = config or ReplannerConfig()
         self.clearance = clearance
+        generator.keep_free(clearance)  # pfnn keeps its own footprint out; the others ignore it
         self.features = features or _default_features()
         self.dense = dense
         self.state = np.zeros(6)
