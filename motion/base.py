@@ -157,7 +157,9 @@ class MotionGenerator(ABC):
     def root(self) -> np.ndarray:
         """The current ``[x, y, yaw, camera height]``."""
 
-    def keep_free(self, clearance: Callable[[np.ndarray], np.ndarray] | None) -> None:
+    def keep_free(  # noqa: B027  (a no-op by default, not abstract: most generators ignore it)
+        self, clearance: Callable[[np.ndarray], np.ndarray] | None
+    ) -> None:
         """The scene's clearance (``xy[N, 2] -> [N]``, metres to the nearest furniture) for a
         generator that keeps its own footprint out of furniture (``uses_clearance``: pfnn);
         the others ignore it (they follow plans exactly, and plans are free)."""

@@ -65,17 +65,36 @@ LAYOUT = (
 )
 
 
+def _files() -> list[tuple[str, tuple[int, ...]]]:
+    """Every file of the folder with its shape, the small ones first."""
+    small = [(name, shape) for name, shape in WEIGHT_FILES.items() if "{" not in name]
+    per_phase = [
+        (pattern.format(i), shape)
+        for pattern, shape in WEIGHT_FILES.items()
+        if "{" in pattern
+        for i in range(PHASES)
+    ]
+    return small + per_phase
+
+
+def _check_sizes(directory: Path) -> None:
+    """Every file present with its shape's size, before anything is read: a wrong or partial
+    folder fails at once, without reading 118 MB first."""
+    for name, shape in _files():
+        path = directory / name
+        expected = int(np.prod(shape)) * 4
+        if not path.is_file():
+            raise PFNNWeightsError(f"PFNN weights: {path} is missing; {LAYOUT}")
+        size = path.stat().st_size
+        if size != expected:
+            raise PFNNWeightsError(
+                f"PFNN weights: {path} has {size} bytes, expected {expected} "
+                f"({'x'.join(map(str, shape))} float32); {LAYOUT}"
+            )
+
+
 def _read(directory: Path, name: str, shape: tuple[int, ...]) -> np.ndarray:
     path = directory / name
-    expected = int(np.prod(shape)) * 4
-    if not path.is_file():
-        raise PFNNWeightsError(f"PFNN weights: {path} is missing; {LAYOUT}")
-    size = path.stat().st_size
-    if size != expected:
-        raise PFNNWeightsError(
-            f"PFNN weights: {path} has {size} bytes, expected {expected} "
-            f"({'x'.join(map(str, shape))} float32); {LAYOUT}"
-        )
     array = np.fromfile(path, dtype="<f4").reshape(shape)
     if not np.all(np.isfinite(array)):
         raise PFNNWeightsError(f"PFNN weights: {path} holds NaN or infinite values")
@@ -122,24 +141,34 @@ def load_weights(directory: str | os.PathLike) -> PFNNWeights:
             f"PFNN weights: {directory} is not a directory; pass --pfnn-weights DIR; {LAYOUT}"
         )
     key = str(directory.resolve())
-    if key in _CACHE:
-        return _CACHE[key]
-    arrays = {}
-    for pattern, shape in WEIGHT_FILES.items():
-        if "{" in pattern:
-            name = pattern.split("_{")[0]
-            arrays[name] = np.stack([_read(directory, pattern.format(i), shape) for i in range(PHASES)])
-        else:
-            arrays[pattern.removesuffix(".bin")] = _read(directory, pattern, shape)
-    _check_parents(directory, arrays["character_parents"])
-    parents = arrays.pop("character_parents").astype(np.int32)
-    weights = PFNNWeights(parents=parents, **arrays)
-    _check_normalisation(directory, weights)
-    _CACHE[key] = weights
-    return weights
+    if key not in _CACHE:
+        _CACHE[key] = _load(directory)
+    return _CACHE[key]
+
+
+def _load(directory: Path) -> PFNNWeights:
+    """Sizes, then the small files (skeleton, normalisation: another network's folder fails
+    here), then the per-phase layers."""
+    _check_sizes(directory)
+    small = {
+        name.removesuffix(".bin"): _read(directory, name, shape)
+        for name, shape in WEIGHT_FILES.items()
+        if "{" not in name
+    }
+    _check_parents(directory, small.pop("character_parents"))
+    _check_normalisation(directory, **small)
+    layers = {
+        pattern.split("_{")[0]: np.stack(
+            [_read(directory, pattern.format(i), shape) for i in range(PHASES)]
+        )
+        for pattern, shape in WEIGHT_FILES.items()
+        if "{" in pattern
+    }
+    return PFNNWeights(parents=np.array(PARENTS, np.int32), **layers, **small)
 
 
 def _check_parents(directory: Path, parents: np.ndarray) -> None:
+    """The skeleton is the demo character's: another character's network has other parents."""
     if not np.array_equal(parents, np.array(PARENTS, np.float32)):
         raise PFNNWeightsError(
             f"PFNN weights: {directory / 'character_parents.bin'} holds another skeleton's "
@@ -148,14 +177,18 @@ def _check_parents(directory: Path, parents: np.ndarray) -> None:
         )
 
 
-def _check_normalisation(directory: Path, w: PFNNWeights) -> None:
-    for name in ("Xstd", "Ystd"):
-        if getattr(w, name).min() <= 0:
+def _check_normalisation(
+    directory: Path, Xmean: np.ndarray, Xstd: np.ndarray, Ymean: np.ndarray, Ystd: np.ndarray
+) -> None:
+    """Spreads that can divide, and a mean pose that is PFNN's standing person in centimetres
+    (another network's folder of the same sizes fails here)."""
+    for name, spread in (("Xstd", Xstd), ("Ystd", Ystd)):
+        if spread.min() <= 0:
             raise PFNNWeightsError(
                 f"PFNN weights: {directory / (name + '.bin')} holds zeros or negatives; "
                 "expected the spread of each input (output), all positive"
             )
-    hips = float(w.Ymean[OUT_POS + 1])  # the mean pose's hips height (y is up)
+    hips = float(Ymean[OUT_POS + 1])  # the mean pose's hips height (y is up)
     if not HIPS_HEIGHT_CM[0] <= hips <= HIPS_HEIGHT_CM[1]:
         raise PFNNWeightsError(
             f"PFNN weights: {directory / 'Ymean.bin'} puts the mean pose's hips {hips:.3g} "

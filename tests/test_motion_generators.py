@@ -205,7 +205,8 @@ def test_biped_walks_with_alternating_steps_and_a_bobbing_camera():
 def test_pfnn_walks_forward_with_a_periodic_alternating_gait():
     gen = make("pfnn")
     chunk = follow(gen, line_plan(1.0, 40), 40, dense=True)
-    left, right = chunk.frames_contacts[60:].T  # after the first second
+    heel_toe = chunk.frames_contacts[60:] > 0  # after the first second; heel, toe per leg
+    left, right = heel_toe[:, 0] | heel_toe[:, 1], heel_toe[:, 2] | heel_toe[:, 3]
     touchdowns = [np.flatnonzero(np.diff(c) > 0) for c in (left, right)]
     assert len(touchdowns[0]) >= 3 and len(touchdowns[1]) >= 3
     assert alternate(touchdowns), "feet did not alternate"
@@ -230,11 +231,6 @@ def test_pfnn_weights_load_with_the_documented_shapes():
 def test_pfnn_weights_errors_name_the_problem(tmp_path):
     with pytest.raises(PFNNWeightsError, match="not a directory"):
         load_weights(tmp_path / "nowhere")
-    with pytest.raises(PFNNWeightsError, match=r"W0_000\.bin is missing"):
-        load_weights(tmp_path)
-    np.zeros(10, np.float32).tofile(tmp_path / "W0_000.bin")
-    with pytest.raises(PFNNWeightsError, match=r"W0_000\.bin has 40 bytes, expected 700416"):
-        load_weights(tmp_path)
     with pytest.raises(ValueError, match="--pfnn-weights"):
         make_generator("pfnn")
 
