@@ -205,7 +205,7 @@ def test_biped_walks_with_alternating_steps_and_a_bobbing_camera():
 def test_pfnn_walks_forward_with_a_periodic_alternating_gait():
     gen = make("pfnn")
     chunk = follow(gen, line_plan(1.0, 40), 40, dense=True)
-    heel_toe = chunk.frames_contacts[60:] > 0  # after the first second; heel, toe per leg
+    heel_toe = chunk.frames_contacts[60:].astype(int)  # after the first second; heel, toe per leg
     left, right = heel_toe[:, 0] | heel_toe[:, 1], heel_toe[:, 2] | heel_toe[:, 3]
     touchdowns = [np.flatnonzero(np.diff(c) > 0) for c in (left, right)]
     assert len(touchdowns[0]) >= 3 and len(touchdowns[1]) >= 3
