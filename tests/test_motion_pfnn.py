@@ -132,3 +132,14 @@ def test_bench_motion_reports_tracking_and_skating_per_generator(capsys):
     assert rows["fetch"]["skating_cm_s"] is None  # wheels roll
     assert rows["biped"]["skating_cm_s"] < 0.5
     assert rows["biped"]["arc_position_error_m"] < 0.005
+
+
+@needs_pfnn
+def test_pfnn_keeps_its_footprint_out_of_a_wall_the_plan_walks_into():
+    gen = make_generator("pfnn", pfnn_weights=PFNN_DIR)
+    gen.keep_free(lambda xy: 1.0 - np.asarray(xy)[:, 0])  # furniture beyond x = 1 m
+    plan = bench_plans()["line"]  # walks to x = 2.9 m
+    gen.reset(plan[0])
+    chunk = gen.generate(plan, len(plan) - 1, dense=True)
+    assert chunk.frames_roots[:, 0].max() < 1.0 - gen.footprint_radius + 0.01
+    assert chunk.frames_roots[-1, 0] > 0.7  # it walked up to the wall
