@@ -19,8 +19,8 @@ COMMAND_MODULES = (
     "egoseek.runtime.keys_cli",  # keys
     "egoseek.launch.cli",  # launch
     "egoseek.logs.cli",  # record, play, log
-    "egoseek.sim.scene_cli",  # scene show|export
-    "egoseek.sim.cli",  # render, bench render|env
+    "egoseek.scene_cli",  # scene show|export|info, bench scene
+    "egoseek.sim_cli",  # render, bench render|env
     "egoseek.hardware.cli",  # servo-emulator, servo, bench servo
     "egoseek.learning.cli",  # train, eval, bench train
     "egoseek.motion.cli",  # demo, eval-fullbody, bench pipeline

@@ -10,11 +10,11 @@ from __future__ import annotations
 from egoseek.lazy import lazy_exports
 
 _EXPORTS = {
-    "GENERATORS": "base",
+    "GENERATORS": "generators",
     "STEP_DT": "base",
     "MotionChunk": "base",
     "MotionGenerator": "base",
-    "make_generator": "base",
+    "make_generator": "generators",
     "Cycle": "replanner",
     "Replanner": "replanner",
     "ReplannerConfig": "replanner",

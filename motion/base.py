@@ -15,7 +15,6 @@ import dataclasses
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -152,34 +151,3 @@ class MotionGenerator(ABC):
     @abstractmethod
     def root(self) -> np.ndarray:
         """The current ``[x, y, yaw, camera height]``."""
-
-
-GENERATORS = ("fetch", "biped", "pfnn")
-
-
-def make_generator(name: str, **kwargs: Any) -> MotionGenerator:
-    """Build a motion generator by name: ``fetch``, ``biped`` or ``pfnn``.
-
-    ``pfnn`` needs ``pfnn_weights=DIR`` (see docs/motion.md); other keyword arguments go to the
-    generator's config. ``pfnn_weights`` is ignored by the other generators, so callers can pass
-    their command line through unchanged.
-    """
-    weights = kwargs.pop("pfnn_weights", None)
-    if name == "fetch":
-        from .fetch import FetchGenerator
-
-        return FetchGenerator(**kwargs)
-    if name == "biped":
-        from .biped import BipedGenerator
-
-        return BipedGenerator(**kwargs)
-    if name == "pfnn":
-        from .pfnn import PFNNGenerator
-
-        if weights is None:
-            raise ValueError(
-                "the pfnn motion generator needs its weights: pass --pfnn-weights DIR "
-                "(a folder with W0_000.bin ... Ystd.bin; see docs/motion.md)"
-            )
-        return PFNNGenerator(weights, **kwargs)
-    raise ValueError(f"unknown motion generator {name!r}; choose one of {', '.join(GENERATORS)}")

@@ -29,7 +29,7 @@ def inprocess_steps_per_s(
     from egoseek.sim.agent import AbstractAgent, AgentConfig
     from egoseek.sim.task import SearchEnv
 
-    from .base import make_generator
+    from .generators import make_generator
     from .replanner import Replanner, ReplannerConfig, abstract_step, policy_callable
 
     gen = make_generator(character)

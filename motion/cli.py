@@ -192,19 +192,10 @@ def cmd_eval_fullbody(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from egoseek.learning.policy import PolicyError, load_policy
-    from egoseek.sim.task import SearchEnv
 
-    from .base import GENERATORS, make_generator
-    from .evaluate import (
-        abstract_body,
-        body_limits,
-        figure7,
-        markdown_table,
-        parse_method,
-        run_abstract_episode,
-        run_episode,
-        summarise,
-    )
+    from .evaluate import figure7, markdown_table, parse_method, summarise
+    from .fullbody import FullBodyRun, run_fullbody
+    from .generators import GENERATORS, make_generator
     from .pfnn import PFNNWeightsError
 
     characters = _split(args.character)
@@ -234,43 +225,24 @@ def cmd_eval_fullbody(args: argparse.Namespace) -> int:
     except (PolicyError, PFNNWeightsError, ValueError) as exc:
         raise CliError(str(exc)) from None
 
-    def search_env(agent_config=None) -> SearchEnv:
-        return SearchEnv(
-            scene=_scene_arg(args.scene),
-            placement=args.placement,
-            randomize_height=False,
-            height_noise=0.0,
-            max_steps=args.max_steps,
-            agent_config=agent_config,
-        )
+    run = FullBodyRun(
+        characters=tuple(characters),
+        methods=tuple(methods),
+        specs=specs,
+        seeds=range(args.seed, args.seed + args.episodes),
+        scene=_scene_arg(args.scene),
+        placement=args.placement,
+        max_steps=args.max_steps,
+        sidesteps={"yes": True, "no": False}.get(args.sidesteps),  # auto: None
+        imagine_with_copies=args.imagine_with_copies,
+    )
+    with tqdm(total=run.episodes, desc="eval-fullbody", file=sys.stderr) as bar:
 
-    env = search_env()
-    body_envs = {  # abstract:LIMITS: the abstract model given each character's body (limits)
-        (c, m): search_env(abstract_body(generators[c], limits=body_limits(m.partition(":")[2])))
-        for c in characters for m in methods if m.startswith("abstract:")
-    }  # fmt: skip
-    seeds = range(args.seed, args.seed + args.episodes)
-    jobs = [(c, m) for c in characters for m in methods]
-    results = []
-    with tqdm(total=len(jobs) * args.episodes, desc="eval-fullbody", file=sys.stderr) as bar:
-        for character, method in jobs:
-            kind, config = specs[method]
-            for seed in seeds:
-                bar.set_postfix_str(f"{character} {method} seed {seed}")
-                gen = generators[character]
-                on = body_envs.get((character, method), env)
-                on.head_height = gen.camera_height  # every method at the character's height
-                if config is None:
-                    result = run_abstract_episode(on, policies[kind], seed, args.max_steps, method)
-                    result.character = character
-                else:
-                    sidesteps = {"yes": True, "no": False}.get(args.sidesteps)  # auto: None
-                    result = run_episode(
-                        on, policies[kind], gen, config, seed, method, args.max_steps,
-                        args.imagine_with_copies, sidesteps,
-                    )  # fmt: skip
-                results.append(result)
-                bar.update()
+        def done(label: str) -> None:
+            bar.set_postfix_str(label)
+            bar.update()
+
+        results = run_fullbody(run, generators, policies, on_episode=done)
     rows = summarise(results)
     if args.out:
         out = Path(args.out)
@@ -309,7 +281,8 @@ def cmd_bench_motion(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from .base import make_generator, wrap_angle
+    from .base import wrap_angle
+    from .generators import make_generator
     from .pfnn import PFNNWeightsError
 
     names = ["fetch", "biped"] + (["pfnn"] if args.pfnn_weights else [])
@@ -378,7 +351,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     import time
 
     from egoseek.learning.policy import DEFAULT_POLICY
-    from egoseek.sim.run_view import check_output
+    from egoseek.viewer.run_view import check_output
 
     from .demo import DemoError, DemoFiles, check_outputs, launch_arguments, run_launch
 

@@ -20,7 +20,8 @@ PARAMS = {
 def main() -> None:
     import signal
 
-    from egoseek.hardware.head_driver import apply_command, make_head
+    from egoseek.hardware.head_driver import apply_command
+    from egoseek.hardware.heads import make_head
     from egoseek.messages import HeadCommand, HeadState
     from egoseek.runtime import Node
 

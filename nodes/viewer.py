@@ -9,8 +9,8 @@ home's map) is rewritten whenever an episode ends and once more at shutdown. Ser
 ``viewer/ready`` (Empty -> Empty), answered once the viewer is set up (pyvista's offscreen
 window takes seconds on a loaded machine): the replanner waits for it before the first episode
 (its ``wait_for``), so the video shows the whole run. With neither path set there is nothing to
-draw: it answers at once and idles. The logic is in :mod:`egoseek.sim.run_view` and
-:mod:`egoseek.sim.viewer`.
+draw: it answers at once and idles. The logic is in :mod:`egoseek.viewer.run_view` and
+:mod:`egoseek.viewer.frames`.
 """
 
 PARAMS = {
@@ -30,7 +30,7 @@ def main() -> None:
 
     from egoseek.messages import BodyPose, CharacterPose, DepthImage, Empty, EpisodeStatus, Plan
     from egoseek.runtime import Node
-    from egoseek.sim.run_view import LiveOutput, RunView
+    from egoseek.viewer.run_view import LiveOutput, RunView
 
     node = Node("viewer")
     p = {name: node.param(name, default) for name, default in PARAMS.items()}
@@ -85,7 +85,7 @@ def _scene(p: dict):
 
 
 def _config(p: dict):
-    from egoseek.sim.viewer import ViewConfig
+    from egoseek.viewer.frames import ViewConfig
 
     return ViewConfig(width=p["width"], height=p["height"])
 

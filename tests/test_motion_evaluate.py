@@ -7,8 +7,8 @@ import json
 import pytest
 
 from egoseek.cli import main
-from egoseek.motion.base import make_generator
 from egoseek.motion.evaluate import abstract_body, parse_method, spl_term
+from egoseek.motion.generators import make_generator
 from egoseek.sim.agent import AgentConfig
 
 

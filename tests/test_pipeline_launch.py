@@ -144,7 +144,7 @@ def test_the_viewer_wrote_a_video_and_a_summary(run):
 
 def test_the_recorded_log_renders_offline_one_frame_per_camera_frame(run, tmp_path):
     from egoseek.sim import make_home
-    from egoseek.sim.run_view import render_log
+    from egoseek.viewer.run_view import render_log
 
     log = run["out"] / "run.mcap"
     result = render_log(log, make_home(0), tmp_path / "again.mp4", tmp_path / "again.png")

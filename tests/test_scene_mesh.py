@@ -9,9 +9,9 @@ import pytest
 import shapely
 import trimesh
 
+from egoseek.scene_cli import export_scene
 from egoseek.sim import load_scene, make_home
 from egoseek.sim.mesh_scene import SceneError
-from egoseek.sim.scene_cli import export_scene
 
 
 def _box(x0, y0, z0, x1, y1, z1) -> trimesh.Trimesh:

@@ -12,9 +12,9 @@ import pytest
 import trimesh
 from trimesh.ray.ray_pyembree import RayMeshIntersector
 
-from egoseek.sim.cli import _bench_target, _bench_target_position, _trimesh_frame
 from egoseek.sim.home import make_home
 from egoseek.sim.render import DepthCamera, camera_pose_from_state
+from egoseek.sim_cli import _bench_target, _bench_target_position, _trimesh_frame
 
 
 @pytest.fixture(scope="module")

@@ -12,8 +12,7 @@ from PIL import Image
 
 from egoseek.motion import make_generator
 from egoseek.sim import DepthCamera, camera_pose_from_state, load_target, make_home
-from egoseek.sim.run_view import EpisodeTrack, write_summary
-from egoseek.sim.viewer import (
+from egoseek.viewer.frames import (
     CAPTION,
     COLOURS,
     FrameRenderer,
@@ -24,6 +23,7 @@ from egoseek.sim.viewer import (
     render_frame,
     write_video,
 )
+from egoseek.viewer.run_view import EpisodeTrack, write_summary
 
 W, H = 640, 360  # the default view
 

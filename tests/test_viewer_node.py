@@ -11,7 +11,7 @@ from PIL import Image
 
 from egoseek.messages import BodyPose, CharacterPose, DepthImage, Empty, EpisodeStatus, Plan
 from egoseek.motion import make_generator
-from egoseek.sim.run_view import LiveOutput, RunView
+from egoseek.viewer.run_view import LiveOutput, RunView
 
 TARGET = np.array([6.0, 2.0, 0.4])
 

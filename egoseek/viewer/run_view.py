@@ -2,7 +2,7 @@
 
 - :class:`RunView` keeps the latest character pose, plan, depth frame and episode status, and
   every episode's path; :meth:`RunView.render` draws the current frame with a
-  :class:`~egoseek.sim.viewer.FrameRenderer`. The viewer node feeds it live messages; a log
+  :class:`~egoseek.viewer.frames.FrameRenderer`. The viewer node feeds it live messages; a log
   feeds it recorded ones (:func:`render_log`), so a live run and a replayed log look the same.
 - :func:`write_summary` draws the home from above with each episode's path, start and target.
 
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .viewer import FrameRenderer, VideoWriter, ViewConfig
+from .frames import FrameRenderer, VideoWriter, ViewConfig
 
 
 @dataclass
@@ -377,14 +377,14 @@ def _draw_home(ax, scene) -> None:
 def bench_frames(scene_seed: int = 0, frames: int = 30) -> dict:
     """Time the viewer's work on a home: set-up, and one frame (render + read-back + panels).
 
-    ``python -c "from egoseek.sim.run_view import bench_frames; print(bench_frames())"``
+    ``python -c "from egoseek.viewer.run_view import bench_frames; print(bench_frames())"``
     """
     import time
 
     from egoseek.motion import make_generator
     from egoseek.sim import camera_pose_from_state, make_home
 
-    from .viewer import Skeleton
+    from .frames import Skeleton
 
     scene = make_home(scene_seed)
     started = time.perf_counter()

@@ -7,7 +7,7 @@
 - :func:`render_frame` is the same for a single picture, arrays in, picture out.
 - :class:`VideoWriter` and :func:`write_video` write frames to an mp4 (imageio-ffmpeg).
 
-:mod:`egoseek.sim.run_view` builds on it: the pipeline's messages (live, or read from a log)
+:mod:`egoseek.viewer.run_view` builds on it: the pipeline's messages (live, or read from a log)
 into frames, and the summary picture (``write_summary``, ``render_log``).
 
 pyvista renders offscreen through EGL on Mesa's llvmpipe here, with no X server (DESIGN.md).
