@@ -176,8 +176,8 @@ def cpu() -> Config:
     same memory, so its labels are a function of what the student sees): 200 demonstrations,
     behaviour cloning, then 3 rounds of 100 episodes that the student drives more and more (the
     teacher's action executed with probability 0.5, 0.25, 0.125), every step labelled by the
-    teacher, 2,500 cloning updates after each (runs R and S of docs/learning.md; runs B and P, with
-    the ``frontier-simple`` teacher, reached 44% and 62%). SAC fine-tuning after it is off
+    teacher, 2,500 cloning updates after each (the same recipe with the ``frontier-simple`` teacher
+    reached 44% and 62%: docs/history/cpu-recipe-sessions-1-4.md). SAC fine-tuning after it is off
     (``total_steps=0``): in our runs it did not improve the cloned policy; ``--steps N`` turns
     it on (demonstrations mixed into each batch, a cloning term in the actor loss, the critic
     warmed up first). docs/learning.md has every run.

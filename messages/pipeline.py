@@ -1,4 +1,4 @@
-"""The search pipeline's topics (DESIGN.md, Nodes and topics).
+"""The search pipeline's topics (docs/architecture.md, Nodes and topics).
 
 Conventions: metres and radians; world frame Z up, floor at z = 0; ``yaw`` is the body's heading
 about +Z (0 = +X); head ``pan`` is yaw relative to the body (+ = left), ``tilt`` is pitch

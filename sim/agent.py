@@ -78,7 +78,8 @@ class AgentConfig:
 
     safety_margin: float | None = None
     """Extra clearance (m) added to the radius in collision checks; ``None`` = one cell of the
-    free-space grid (DESIGN.md: a one-cell margin missed 1 collision in 20,000, by 1.1 mm)."""
+    free-space grid (with a one-cell margin the grid missed 1 collision in 20,000 cylinder
+    queries against exact geometry, by 1.1 mm)."""
 
     check_spacing: float = 0.02
     """Spacing (m) of the collision checks along a translation (the grid resolution)."""

@@ -10,7 +10,7 @@
 :mod:`egoseek.viewer.run_view` builds on it: the pipeline's messages (live, or read from a log)
 into frames, and the summary picture (``write_summary``, ``render_log``).
 
-pyvista renders offscreen through EGL on Mesa's llvmpipe here, with no X server (DESIGN.md).
+pyvista renders offscreen through EGL on Mesa's llvmpipe here, with no X server (docs/architecture.md, Layers: the viewer).
 Only colour is read back; multisampling is off anyway, for speed (see FrameRenderer).
 """
 
