@@ -30,10 +30,9 @@ ALLOWED: dict[str, set[str]] = {
     "foxglove": {"logs", "sim", "messages", "runtime"},
     "viewer": {"logs", "motion", "sim", "messages"},
     "launch": {"runtime", "messages"},
-    "nodes": {
-        "messages", "runtime", "logs", "sim", "hardware", "learning", "motion", "foxglove",
-        "viewer", "launch",
-    },  # fmt: skip
+    "nodes": set(
+        "messages runtime logs sim hardware learning motion foxglove viewer launch".split()
+    ),
     "app": set(),  # the command line may import anything: checked separately below
 }
 # Modules named so are the command line of their folder (``egoseek`` registers their verbs):
