@@ -70,11 +70,6 @@ class MotionChunk:
         return dataclasses.replace(self, head=np.asarray(head, dtype=np.float64))
 
 
-def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    """Angle(s) wrapped to [-pi, pi)."""
-    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
-
-
 def check_plan(states: np.ndarray, M: int) -> np.ndarray:
     """Validate a plan and the step count; return the plan as float64 ``[T+1, 6]``."""
     states = np.asarray(states, dtype=np.float64)

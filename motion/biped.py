@@ -29,8 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from egoseek.sim.agent import wrap_angle as wrap
+
 from .base import FRAME_DT, FRAMES_PER_STEP, MotionChunk, MotionGenerator, PlanPath, check_plan
-from .base import wrap_angle as wrap
 
 
 @dataclass

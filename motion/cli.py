@@ -281,7 +281,8 @@ def cmd_bench_motion(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from .base import wrap_angle
+    from egoseek.sim.agent import wrap_angle
+
     from .generators import make_generator
     from .pfnn import PFNNWeightsError
 

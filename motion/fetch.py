@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from egoseek.sim.agent import wrap_angle as wrap
+
 from .base import (
     FRAME_DT,
     FRAMES_PER_STEP,
@@ -31,7 +33,6 @@ from .base import (
     PlanPath,
     check_plan,
 )
-from .base import wrap_angle as wrap
 
 
 @dataclass

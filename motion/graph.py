@@ -50,10 +50,9 @@ def nominal(name: str) -> tuple[float, float, bool]:
         g = BipedGenerator()
         return g.footprint_radius, g.camera_height, g.holonomic
     if name == "pfnn":
-        from .pfnn import PFNNConfig, PFNNGenerator
+        from .pfnn import STANDING_CAMERA_HEIGHT, PFNNConfig, PFNNGenerator
 
-        # 1.48 m: the measured standing eye height of the model (Head joint + 8 cm)
-        return PFNNConfig().footprint_radius, 1.48, PFNNGenerator.holonomic
+        return PFNNConfig().footprint_radius, STANDING_CAMERA_HEIGHT, PFNNGenerator.holonomic
     raise ValueError(f"unknown motion generator {name!r}")
 
 

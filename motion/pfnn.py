@@ -33,8 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
+from egoseek.sim.agent import wrap_angle as wrap
+
 from .base import FRAME_DT, FRAMES_PER_STEP, MotionChunk, MotionGenerator, PlanPath, check_plan
-from .base import wrap_angle as wrap
 
 XDIM, YDIM, HDIM, PHASES, NJ = 342, 311, 512, 50, 31
 W = 12  # trajectory samples in the input: every 10th of 120 frames, index 6 is "now"
@@ -100,6 +101,12 @@ def _read(directory: Path, name: str, shape: tuple[int, ...]) -> np.ndarray:
             f"({'x'.join(map(str, shape))} float32); {_layout_help()}"
         )
     return np.fromfile(path, dtype="<f4").reshape(shape)
+
+
+# The camera's height once the published model stands (m): its Head joint plus
+# PFNNConfig.eye_above_head_joint, measured from the weights. What the graph reports for pfnn
+# before (or without) loading them; the generator itself reads its height from the pose.
+STANDING_CAMERA_HEIGHT = 1.48
 
 
 @dataclass(frozen=True)

@@ -56,9 +56,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from egoseek.sim.agent import AgentConfig, wrap_angle
 from egoseek.sim.observation import ObservationHistory
 
-from .base import MotionChunk, MotionGenerator, wrap_angle
+from .base import MotionChunk, MotionGenerator
 
 Render = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 Policy = Callable[[dict, np.ndarray], np.ndarray]
@@ -83,11 +84,11 @@ class ReplannerConfig:
     """``ours`` (Algorithm 1) or ``1-step`` (section 6.4's baseline)."""
     one_step_horizon: int = 5
     """1-step: steps of the straight-line extrapolation the generator follows and executes."""
-    action_scale: tuple[float, ...] = (0.2, 0.1, 0.5, 0.25, 0.25)
-    """1-step: per-step size of a +-1 action (sim.agent.AgentConfig.max_step)."""
-    tilt_limits: tuple[float, float] = (-1.0, 0.6)
-    """1-step: head limits of the extrapolation (sim.agent.AgentConfig)."""
-    pan_limits: tuple[float, float] = (-1.4, 1.4)
+    action_scale: tuple[float, ...] = AgentConfig.max_step
+    """1-step: per-step size of a +-1 action (the abstract body's, sim.agent.AgentConfig)."""
+    tilt_limits: tuple[float, float] = AgentConfig.tilt_limits
+    """1-step: head limits of the extrapolation (the abstract body's, sim.agent.AgentConfig)."""
+    pan_limits: tuple[float, float] = AgentConfig.pan_limits
     footprint_margin: float = 0.0
     """Extra clearance (m) beyond the generator's footprint radius before a pose penetrates."""
     stuck_cycles: int = 3

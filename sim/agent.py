@@ -107,8 +107,9 @@ class AgentConfig:
                 raise ValueError(f"{name} must contain 0: got {(lo, hi)}")
 
 
-def wrap_angle(angle: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+    """Angle(s) wrapped to [-pi, pi): the project's one wrap (the env, learning and motion use it),
+    so a heading compared across them is compared the same way."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 

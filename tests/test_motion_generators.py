@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from egoseek.motion import make_generator
-from egoseek.motion.base import FRAMES_PER_STEP, STEP_DT, check_plan, wrap_angle
+from egoseek.motion.base import FRAMES_PER_STEP, STEP_DT, check_plan
 from egoseek.motion.pfnn import PFNNWeightsError, load_weights
+from egoseek.sim.agent import wrap_angle
 
 PFNN_DIR = Path(__file__).resolve().parents[2] / "shared" / "pfnn" / "network"
 needs_pfnn = pytest.mark.skipif(
@@ -249,3 +250,15 @@ def test_bad_plans_and_names_are_refused():
     with pytest.raises(ValueError, match="NaN"):
         check_plan(np.full((5, 6), np.nan), 1)
     assert FRAMES_PER_STEP == 9
+
+
+@pytest.mark.parametrize("name", ["fetch", "biped", "pfnn"])
+def test_nominal_body_facts_match_the_loaded_generator(name):
+    """The graph's body facts without loading weights (motion.graph.nominal) are the generator's."""
+    from egoseek.motion.graph import nominal
+
+    gen = make(name)
+    radius, height, holonomic = nominal(name)
+    assert radius == gen.footprint_radius
+    assert holonomic == gen.holonomic
+    assert height == pytest.approx(gen.camera_height, abs=0.01)
