@@ -21,7 +21,7 @@ Writes OUT/checkpoint.pt (resumable), OUT/policy.pt (the policy: pass it to --po
 as an uninterrupted one."""
 
 EVAL_EXAMPLES = """examples:
-  egoseek eval --policy default --episodes 100 --head-height 1.65 --placement no-cabinets --seed 0 --json
+  egoseek eval --policy default --episodes 100 --camera-height 1.65 --placement no-cabinets --seed 0 --json
   egoseek eval --policy runs/cpu/policy.pt --split held-out --placement everywhere --json
   egoseek eval --policy frontier --scene some_home.glb --episodes 50 --json
   egoseek eval --table1 --out results/          # Table 1, the head ablation and the baselines
@@ -114,7 +114,10 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         "planner | planner-forward",  # policy.BASELINES, not imported: keeps --help fast
     )
     ev.add_argument("--episodes", type=int, default=100, help="scenarios per cell (100)")
-    ev.add_argument("--head-height", type=float, default=1.65, help="camera height in m (1.65)")
+    ev.add_argument(
+        "--camera-height", "--head-height", dest="camera_height", type=float, default=1.65,
+        help="camera height in m (1.65); --head-height is the same option",
+    )  # fmt: skip
     ev.add_argument("--placement", choices=("no-cabinets", "everywhere"), default="no-cabinets")
     ev.add_argument("--split", choices=("train", "held-out"), default="train",
                     help="homes: training seeds (0..homes-1) or held-out seeds (1000..)")  # fmt: skip
@@ -230,7 +233,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     policy = zero_inputs(load_policy(args.policy, device=args.device, seed=args.seed),
                          parse_names(args.zero_input))  # fmt: skip
-    summary = evaluate(policy, episodes=args.episodes, head_height=args.head_height,
+    summary = evaluate(policy, episodes=args.episodes, camera_height=args.camera_height,
                        placement=args.placement, split=args.split, scene=args.scene,
                        seed=args.seed, homes=args.homes, progress=not args.no_progress,
                        odometry_noise=noise)  # fmt: skip

@@ -93,7 +93,7 @@ def evaluate_env(env, policy, episodes: int, seed: int = 0, progress: bool = Tru
     return summarise(results)
 
 
-def eval_env(policy, *, head_height: float, placement: str, split: str = "train", scene=None,
+def eval_env(policy, *, camera_height: float, placement: str, split: str = "train", scene=None,
              homes: int = 50, seed: int = 0, odometry_noise=None):  # fmt: skip
     """The evaluation SearchEnv for one cell: fixed height, no vertical noise; the body's
     odometry noisy by ``odometry_noise`` (``sim.body_sense.OdometryNoise`` or ``(xy, yaw)``).
@@ -117,22 +117,22 @@ def eval_env(policy, *, head_height: float, placement: str, split: str = "train"
     head_enabled = bool(getattr(policy, "head_enabled", True))
     locked = tuple(getattr(policy, "locked_head", (0.0, 0.0)))  # where a head-locked policy looks
     agent = AgentConfig(head_enabled=head_enabled, locked_head=locked)
-    return SearchEnv(scene=scenes, head_height=head_height, placement=placement,
+    return SearchEnv(scene=scenes, camera_height=camera_height, placement=placement,
                      image_size=int(getattr(policy, "image_size", 84)), history=5,
                      randomize_height=False, height_noise=0.0, head_enabled=head_enabled,
                      seed=seed, scene_cache=homes, odometry_noise=odometry_noise,
                      agent_config=agent)  # fmt: skip
 
 
-def evaluate(policy, *, episodes: int = 100, head_height: float = 1.65,
+def evaluate(policy, *, episodes: int = 100, camera_height: float = 1.65,
              placement: str = "no-cabinets", split: str = "train", scene=None, seed: int = 0,
              homes: int = 50, progress: bool = True, episodes_out: list | None = None,
              odometry_noise=None) -> dict:  # fmt: skip
     """One cell of the protocol; returns the ``eval --json`` dict."""
-    env = eval_env(policy, head_height=head_height, placement=placement, split=split, scene=scene,
+    env = eval_env(policy, camera_height=camera_height, placement=placement, split=split, scene=scene,
                    homes=homes, seed=seed, odometry_noise=odometry_noise)  # fmt: skip
     try:
         return evaluate_env(env, policy, episodes, seed=seed, progress=progress,
-                            desc=f"{placement} {head_height} m", episodes_out=episodes_out)  # fmt: skip
+                            desc=f"{placement} {camera_height} m", episodes_out=episodes_out)  # fmt: skip
     finally:
         env.close()

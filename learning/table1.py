@@ -49,7 +49,7 @@ def run_table1(rows: dict[str, object], out: str | Path, episodes: int = 100, se
     plan = [(name, cell) for i, name in enumerate(rows) for cell in cells(full=i == 0)]
     results: dict[str, dict] = {name: {} for name in rows}
     for name, (split, height, placement) in tqdm(plan, desc="table1", disable=not progress):
-        summary = evaluate(rows[name], episodes=episodes, head_height=height, placement=placement,
+        summary = evaluate(rows[name], episodes=episodes, camera_height=height, placement=placement,
                            split=split, seed=seed, homes=homes, progress=progress,
                            odometry_noise=odometry_noise)  # fmt: skip
         results[name][f"{split} {height:.2f} {placement}"] = summary

@@ -292,7 +292,7 @@ class Trainer:
         from .policy import LearnedPolicy
 
         if self._eval_env is None:  # kept for the whole run: building the homes is the slow part
-            settings = dict(randomize_height=False, head_height=1.65, height_noise=0.0,
+            settings = dict(randomize_height=False, camera_height=1.65, height_noise=0.0,
                             placement="no-cabinets")  # fmt: skip
             self._eval_env = make_env(self.cfg, self.seed, self.head_enabled,
                                       **{**self.env_overrides, **settings})  # fmt: skip

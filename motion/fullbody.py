@@ -71,7 +71,7 @@ def run_fullbody(
             for seed in run.seeds:
                 gen = generators[character]
                 on = body_envs.get((character, method), env)
-                on.head_height = gen.camera_height  # every method at the character's height
+                on.camera_height = gen.camera_height  # every method at the character's height
                 if config is None:
                     result = run_abstract_episode(on, policies[kind], seed, run.max_steps, method)
                     result.character = character

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from egoseek.messages import (
+    ActReply,
+    ActRequest,
     BodyPose,
     CharacterPose,
     EpisodeStatus,
@@ -278,17 +280,41 @@ class ReplannerLoop:
             self.on_finished()
 
 
+class PolicyClient:
+    """The policy node's ``policy/act`` as the replanner's policy: ``policy(obs, state)``.
+
+    It tells the node which episode an observation belongs to (the node keeps one memory per
+    episode), so the replanner sets :attr:`episode` at each reset; :meth:`imagination` is a
+    rollout's policy, acting on a copy of that memory (``ActRequest.imagine``).
+    """
+
+    def __init__(self, call: Callable[[ActRequest], ActReply], body_radius: float) -> None:
+        self.call = call
+        self.body_radius = body_radius
+        self.episode = 0
+
+    def __call__(self, obs: dict, state: np.ndarray) -> np.ndarray:
+        return self.act(obs, state)
+
+    def act(self, obs: dict, state: np.ndarray, imagine: str = "") -> np.ndarray:
+        """The node's action for ``obs`` at ``state``; ``imagine`` is "", "start" or "continue"."""
+        tilt, pan = (float(v) for v in obs["head"])
+        req = ActRequest(depth=obs["depth"], mask_features=obs["mask"], tilt=tilt, pan=pan,
+                         state=np.asarray(state, np.float64), episode=self.episode,
+                         imagine=imagine, blocked=bool(obs.get("blocked", False)),
+                         body_radius=self.body_radius)  # fmt: skip
+        return np.asarray(self.call(req).action, np.float64)
+
+    def imagination(self) -> Callable[[dict, np.ndarray], np.ndarray]:
+        """A fresh rollout's policy: its first call starts an imagined copy, later ones go on."""
+        calls = iter(["start"])
+        return lambda obs, state: self.act(obs, state, next(calls, "continue"))
+
+
 def build_replanner(node, p: dict) -> tuple[Replanner, Callable[[], tuple[int, np.ndarray]]]:
     """The replanner node's :class:`Replanner` on service clients of ``node``, and the
     episode-reset call. ``p`` holds the node's PARAMS."""
-    from egoseek.messages import (
-        ActReply,
-        ActRequest,
-        BodyPose,
-        Empty,
-        RenderReply,
-        RenderRequest,
-    )
+    from egoseek.messages import Empty, RenderReply, RenderRequest
     from egoseek.sim import AbstractAgent, AgentConfig, load_scene, make_home
     from egoseek.sim.mask_features import mask_features
 
@@ -309,27 +335,11 @@ def build_replanner(node, p: dict) -> tuple[Replanner, Callable[[], tuple[int, n
     )
     scene = load_scene(p["scene_path"]) if p["scene_path"] else make_home(int(p["scene_seed"]))
     radius = max(AgentConfig().radius, generator.footprint_radius)  # plans, path hints: fit it
-    episode = {"current": 0}
-
-    def act(obs: dict, state: np.ndarray, imagine: str = "") -> np.ndarray:
-        tilt, pan = (float(v) for v in obs["head"])
-        req = ActRequest(depth=obs["depth"], mask_features=obs["mask"], tilt=tilt, pan=pan,
-                         state=np.asarray(state, np.float64), episode=episode["current"],
-                         imagine=imagine, blocked=bool(obs.get("blocked", False)),
-                         body_radius=radius)  # fmt: skip
-        return np.asarray(act_client.call(req, timeout=timeout).action, np.float64)
-
-    def policy(obs: dict, state: np.ndarray) -> np.ndarray:
-        return act(obs, state)
-
-    def imagination():
-        """A rollout's policy: the policy node acts on a copy of its memory (ActRequest.imagine)."""
-        calls = iter(["start"])
-        return lambda obs, state: act(obs, state, next(calls, "continue"))
+    policy = PolicyClient(lambda req: act_client.call(req, timeout=timeout), radius)
 
     def reset_episode() -> tuple[int, np.ndarray]:
         pose = reset_client.call(Empty(), timeout=max(timeout, 30.0))
-        episode["current"] = int(pose.episode)
+        policy.episode = int(pose.episode)
         return pose.episode, np.array([pose.x, pose.y, pose.yaw, pose.height, 0.0, 0.0])
 
     agent = AbstractAgent(scene.free_space, AgentConfig(radius=radius))
@@ -345,6 +355,6 @@ def build_replanner(node, p: dict) -> tuple[Replanner, Callable[[], tuple[int, n
     )
     replanner = Replanner(
         render, policy, abstract_step(agent, sidesteps), generator, config,
-        clearance=scene.free_space.clearance, features=mask_features, imagination=imagination,
+        clearance=scene.free_space.clearance, features=mask_features, imagination=policy.imagination,
     )  # fmt: skip
     return replanner, reset_episode

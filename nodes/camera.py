@@ -42,9 +42,15 @@ def main() -> None:
     p = {name: node.param(name, default) for name, default in PARAMS.items()}
     try:
         sim = CameraSim(
-            p["scene_path"] or p["scene_seed"], p["target"], p["placement"], p["image_size"],
-            p["max_steps"], p["success_distance"], p["seed"], p["radius"],
-        )  # fmt: skip
+            scene=p["scene_path"] or p["scene_seed"],
+            target=p["target"],
+            placement=p["placement"],
+            image_size=p["image_size"],
+            max_steps=p["max_steps"],
+            success_distance=p["success_distance"],
+            seed=p["seed"],
+            radius=p["radius"],
+        )
     except (ValueError, TypeError, FileNotFoundError, ImportError) as exc:
         node.log.error("cannot set up the scene: %s", exc)
         node.close()

@@ -11,7 +11,8 @@ def main() -> None:
     from egoseek.runtime import Node
 
     node = Node("example_camera")
-    rate, size, speed = (node.param(name, default) for name, default in PARAMS.items())
+    p = {name: node.param(name, default) for name, default in PARAMS.items()}
+    rate, size, speed = p["rate"], p["size"], p["speed"]
     pub = node.publisher("camera/depth", DepthImage)
     mask = np.zeros((size, size), np.uint8)
     frames = iter(range(10**12))

@@ -50,10 +50,13 @@ class CameraSim:
         success_distance: success radius (m).
         seed: the first episode's seed; each reset without one continues the generator.
         radius: the body radius for collision counting and collision-free starts (m).
+
+    The settings are keyword-only: eight of them by position were easy to give in the wrong order.
     """
 
     def __init__(
         self,
+        *,
         scene: Any = 0,
         target: Any = "mustard_bottle",
         placement: str = "no-cabinets",
@@ -108,7 +111,7 @@ class CameraSim:
     def start_episode(self) -> np.ndarray:
         """What the node's ``episode/reset`` does: the first call claims the episode prepared at
         start-up (so ``seed`` names the first episode a client runs: the target and start of
-        ``SearchEnv(scene, head_height=h).reset(seed=seed)``); every later call, or one after body poses arrived,
+        ``SearchEnv(scene, camera_height=h).reset(seed=seed)``); every later call, or one after body poses arrived,
         starts a new episode. Returns the start state row."""
         if not self.claimed:
             self.claimed = True

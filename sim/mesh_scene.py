@@ -4,7 +4,8 @@ What is found automatically (docs/scenes.md has the details and the sidecar sche
 
 - **Up axis.** The sidecar's ``"up"`` wins; else a glTF file (.glb/.gltf) is Y up, as its
   specification says (its scene extras may declare ``"up": "z"`` instead), and is turned to Z
-  up; for an .obj/.ply/.stl/.off file both Z up and Y up are tried and the one with the larger
+  up, unless Z up finds the larger floor (a Z-up mesh written unturned, as trimesh does):
+  then it is read Z up, with a warning; for an .obj/.ply/.stl/.off file both Z up and Y up are tried and the one with the larger
   floor wins.
 - **Units.** A flat is metres across; horizontal extents over 100 or under 0.5 are refused with
   the scale that would fix them (the sidecar's ``"scale"`` applies one).
@@ -24,6 +25,7 @@ and what to do.
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -60,8 +62,9 @@ def load_scene(
     mesh.apply_scale(float(side.get("scale", 1.0)))
     up = side.get("up") or declared_up
     if up is None and path.suffix.lower() in (".glb", ".gltf"):
-        up = "y"  # glTF is Y up by specification
-    mesh, floor_z, floor_faces = _orient(mesh, up, path)
+        mesh, floor_z, floor_faces = _orient_gltf(mesh, path)
+    else:
+        mesh, floor_z, floor_faces, _ = _orient(mesh, [up] if up else ["z", "y"], path)
     mesh.apply_translation([0, 0, -floor_z])
     mesh.metadata["up"] = "z"
     keep = np.ones(len(mesh.faces), bool)
@@ -132,15 +135,15 @@ def _read_mesh(path: Path) -> tuple[trimesh.Trimesh, str | None]:
 
 
 def _orient(
-    mesh: trimesh.Trimesh, up: str | None, path: Path
-) -> tuple[trimesh.Trimesh, float, np.ndarray]:
-    """The mesh turned Z up, its floor height and floor faces.
+    mesh: trimesh.Trimesh, axes: list[str], path: Path
+) -> tuple[trimesh.Trimesh, float, np.ndarray, str]:
+    """The mesh turned Z up, its floor height, its floor faces and the up axis that won.
 
-    With no declared up axis both Z up and Y up are tried and the one with the larger floor
-    wins (a wall lying down is smaller than the floor it stood on); Z up on a tie.
+    Each of ``axes`` is tried and the one with the larger floor wins (a wall lying down is
+    smaller than the floor it stood on); the first of them on a tie.
     """
     found, error = [], None
-    for axis in [up] if up else ["z", "y"]:
+    for axis in axes:
         oriented = _to_z_up(mesh, axis)
         _check_units(oriented, path)
         try:
@@ -148,12 +151,29 @@ def _orient(
         except SceneError as exc:
             error = error or exc
             continue
-        found.append(
-            (float(oriented.area_faces[faces].sum()), -len(found), oriented, floor_z, faces)
-        )
+        area = float(oriented.area_faces[faces].sum())
+        found.append((area, -len(found), oriented, floor_z, faces, axis))
     if not found:
         raise error
-    _, _, oriented, floor_z, faces = max(found, key=lambda f: f[:2])
+    _, _, oriented, floor_z, faces, axis = max(found, key=lambda f: f[:2])
+    return oriented, floor_z, faces, axis
+
+
+def _orient_gltf(mesh: trimesh.Trimesh, path: Path) -> tuple[trimesh.Trimesh, float, np.ndarray]:
+    """A glTF file without a declared up axis: Y up, as its specification says, unless Z up finds
+    the larger floor, as for the other formats.
+
+    Most Python tools (trimesh among them) write a Z-up mesh into a .glb unturned; read Y up, a
+    wall of it would pass for the floor, or no floor would be found. Z up is then used, and one
+    warning line says so.
+    """
+    oriented, floor_z, faces, axis = _orient(mesh, ["y", "z"], path)
+    if axis == "z":
+        warnings.warn(
+            f"{path.name}: glTF is Y up, but Z up finds the floor; read as Z up "
+            '(a sidecar "up": "y" or "z" decides)',
+            stacklevel=3,
+        )
     return oriented, floor_z, faces
 
 

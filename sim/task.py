@@ -39,7 +39,7 @@ LIVE_PENALTY = -0.1
 COLLISION_PENALTY = -0.1  # per collision so far
 COLLISION_PENALTY_MIN = -3.0
 EVAL_HEIGHTS = (0.45, 1.05, 1.65)  # the paper's Table 1
-DEFAULT_HEIGHT = 1.65  # used when neither head_height nor randomize_height is given
+DEFAULT_HEIGHT = 1.65  # used when neither camera_height nor randomize_height is given
 
 
 def _mask_bounds() -> tuple[np.ndarray, np.ndarray]:
@@ -157,7 +157,7 @@ class SearchEnv(gym.Env):
     Args:
         scene: a Scene, a mesh path, a seed, a list of seeds (a pool drawn per episode), or
             ``None`` for the training pool (seeds 0-999).
-        head_height: a fixed camera height for evaluation (the paper uses 0.45, 1.05, 1.65);
+        camera_height: a fixed camera height for evaluation (the paper uses 0.45, 1.05, 1.65);
             ``None`` draws it per episode when ``randomize_height``, else 1.65.
         placement: ``"no-cabinets"`` (not inside low cabinets) or ``"everywhere"``.
         image_size: rendered square image side (the paper renders 100 and crops 84 for CURL).
@@ -187,7 +187,7 @@ class SearchEnv(gym.Env):
     def __init__(
         self,
         scene: Any = None,
-        head_height: float | None = None,
+        camera_height: float | None = None,
         placement: str = "no-cabinets",
         image_size: int = 84,
         history: int = 5,
@@ -208,11 +208,11 @@ class SearchEnv(gym.Env):
             raise ValueError(f"unknown placement {placement!r}: use 'no-cabinets' or 'everywhere'")
         if history < 1 or image_size < 5 or max_steps < 1:
             raise ValueError("history >= 1, image_size >= 5 and max_steps >= 1 are required")
-        if head_height is not None and not 0.05 < head_height < 3.0:
-            raise ValueError(f"head_height {head_height} m is not a camera height (0.05-3 m)")
+        if camera_height is not None and not 0.05 < camera_height < 3.0:
+            raise ValueError(f"camera_height {camera_height} m is not a camera height (0.05-3 m)")
         self.placement = placement
         self.image_size, self.history = int(image_size), int(history)
-        self.head_height = head_height
+        self.camera_height = camera_height
         self.randomize_height, self.height_noise = bool(randomize_height), float(height_noise)
         self.height_range = tuple(float(h) for h in height_range)
         self.max_steps, self.success_distance = int(max_steps), float(success_distance)
@@ -348,8 +348,8 @@ class SearchEnv(gym.Env):
         return None
 
     def _draw_height(self, rng: np.random.Generator) -> float:
-        if self.head_height is not None:
-            return float(self.head_height)
+        if self.camera_height is not None:
+            return float(self.camera_height)
         if self.randomize_height:
             return float(rng.uniform(*self.height_range))
         return DEFAULT_HEIGHT

@@ -32,7 +32,7 @@ def write_run_log(path: Path, topics: set[str] | None = None) -> dict:
     from egoseek.motion import make_generator
     from egoseek.sim.camera_sim import CameraSim
 
-    sim = CameraSim(0, max_steps=100)
+    sim = CameraSim(scene=0, max_steps=100)
     sim.start_episode()
     gen = make_generator("biped")
     start = sim.start.copy()

@@ -17,7 +17,7 @@ def test_the_shipped_policy_zeroes_inputs_of_its_network_only():
     policy = load_policy("default")
     assert input_names(policy) == ("depth", "mask", "head", "map", "target", "blocked", "hint",
                                    "prev_action")  # fmt: skip
-    env = SearchEnv(scene=1, randomize_height=False, head_height=1.65, height_noise=0.0)
+    env = SearchEnv(scene=1, randomize_height=False, camera_height=1.65, height_noise=0.0)
     obs, info = env.reset(seed=3)
     policy.reset(info)
     full = policy.prepare(obs, info)
@@ -34,7 +34,7 @@ def test_a_policy_without_a_network_sees_a_zeroed_observation():
     planner = load_policy("planner")
     assert input_names(planner) == OBSERVATION_INPUTS
     blind = zero_inputs(planner, ["odometry", "mask"])
-    env = SearchEnv(scene=1, randomize_height=False, head_height=1.65, height_noise=0.0)
+    env = SearchEnv(scene=1, randomize_height=False, camera_height=1.65, height_noise=0.0)
     obs, info = env.reset(seed=3)
     blind.reset(info)
     for _ in range(3):

@@ -74,7 +74,7 @@ def test_exit_labels_lie_where_the_way_to_the_target_enters_unseen_space():
     policy = untrained()
     cfg = policy.config
     forward, left = (a.ravel() for a in cell_centres(cfg))
-    env = SearchEnv(scene=[3], head_height=1.65, randomize_height=False, height_noise=0.0, seed=1)
+    env = SearchEnv(scene=[3], camera_height=1.65, randomize_height=False, height_noise=0.0, seed=1)
     obs, info = env.reset(seed=4)
     policy.reset(info)
     state, _ = policy.observe(obs, info)
@@ -99,7 +99,7 @@ def test_exit_labels_lie_where_the_way_to_the_target_enters_unseen_space():
 
 def test_the_policy_acts_from_its_body_sense_alone():
     policy = untrained()
-    env = SearchEnv(scene=[3], head_height=1.65, randomize_height=False, height_noise=0.0, seed=1,
+    env = SearchEnv(scene=[3], camera_height=1.65, randomize_height=False, height_noise=0.0, seed=1,
                     max_steps=8)  # fmt: skip
     obs, info = env.reset(seed=4)
     policy.reset(info)
@@ -117,7 +117,7 @@ def test_the_policy_acts_from_its_body_sense_alone():
 
 def test_zeroing_an_input_changes_what_the_network_gets():
     policy = untrained()
-    env = SearchEnv(scene=[3], head_height=1.65, randomize_height=False, height_noise=0.0, seed=1)
+    env = SearchEnv(scene=[3], camera_height=1.65, randomize_height=False, height_noise=0.0, seed=1)
     obs, info = env.reset(seed=4)
     policy.reset(info)
     _, inputs = policy.observe(obs, info)
@@ -205,7 +205,7 @@ def test_the_shipped_searcher_loads_and_searches_from_its_body_sense():
     assert isinstance(policy, GoalMapPolicy) and policy.meta["recipe"] == "search"
     payload = torch.load(policy.source, weights_only=True)  # tensors and plain values only
     assert payload["format"] == "egoseek-goal-policy/1"
-    env = SearchEnv(scene=[1000], head_height=1.65, randomize_height=False, height_noise=0.0,
+    env = SearchEnv(scene=[1000], camera_height=1.65, randomize_height=False, height_noise=0.0,
                     seed=0, max_steps=5, odometry_noise=(0.02, 0.02))  # fmt: skip
     obs, info = env.reset(seed=2)
     policy.reset(info)
@@ -225,7 +225,7 @@ def test_a_head_locked_searcher_is_evaluated_with_its_head_where_it_was_trained(
     policy = GoalMapPolicy(policy_payload(build_net(recipe.net), recipe, rounds=0, seed=0,
                                           wall_s=0.0))  # fmt: skip
     assert not policy.head_enabled and policy.locked_head == (-0.35, 0.0)
-    env = eval_env(policy, head_height=1.65, placement="no-cabinets", split="held-out", homes=1)
+    env = eval_env(policy, camera_height=1.65, placement="no-cabinets", split="held-out", homes=1)
     obs, info = env.reset(seed=1)
     np.testing.assert_allclose(obs["head"], [-0.35, 0.0], atol=1e-6)  # not level: sees tables
     policy.reset(info)

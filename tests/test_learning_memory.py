@@ -70,7 +70,7 @@ def test_unpack_gives_one_channel_per_layer():
 
 
 def test_the_map_shows_what_the_camera_saw_in_the_body_frame():
-    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, head_height=1.65,
+    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, camera_height=1.65,
                    height_noise=0.0, placement="no-cabinets")  # fmt: skip
     obs, info = env.reset(seed=1)
     memory = EgoMemory(size=32, cell=0.25)
@@ -91,7 +91,7 @@ def test_the_map_shows_what_the_camera_saw_in_the_body_frame():
 
 
 def test_the_target_layer_marks_a_target_in_view():
-    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, head_height=1.65,
+    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, camera_height=1.65,
                    height_noise=0.0, placement="no-cabinets")  # fmt: skip
     from egoseek.learning.mapping import target_visible
 
@@ -106,7 +106,7 @@ def test_the_target_layer_marks_a_target_in_view():
 
 
 def test_a_blocked_move_sets_the_flag_and_marks_an_obstacle():
-    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, head_height=1.65,
+    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, camera_height=1.65,
                    height_noise=0.0, placement="no-cabinets")  # fmt: skip
     obs, info = env.reset(seed=0)
     memory = EgoMemory(size=32, cell=0.25)
@@ -251,7 +251,7 @@ def test_sightings_too_near_are_ignored_and_far_ones_kept_as_a_guess():
 
 
 def test_the_planner_entries_point_along_the_path_in_the_body_frame():
-    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, head_height=1.65,
+    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, camera_height=1.65,
                    height_noise=0.0, placement="no-cabinets")  # fmt: skip
     obs, info = env.reset(seed=1)
     plain, planned = EgoMemory(size=32, cell=0.3), EgoMemory(size=32, cell=0.3, planner=True)
@@ -275,7 +275,7 @@ def test_the_planner_entries_point_along_the_path_in_the_body_frame():
 
 def test_the_body_footprint_clears_obstacles_mapped_where_it_stands():
     memory = EgoMemory(size=16, cell=0.3, planner=True)
-    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, head_height=1.65,
+    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, camera_height=1.65,
                    height_noise=0.0, placement="no-cabinets")  # fmt: skip
     obs, info = env.reset(seed=1)
     memory.observe(obs["depth"][0], obs["mask"], info["state"])
@@ -295,11 +295,11 @@ def test_the_planner_teacher_finds_the_target_from_the_students_memory():
     teacher = make_teacher("planner")
     assert teacher.memory.size == 64 and teacher.memory.planner
     assert make_teacher("planner", small_memory_cpu()).memory.size == 16
-    result = evaluate(teacher, episodes=6, head_height=1.65, placement="no-cabinets", homes=3,
+    result = evaluate(teacher, episodes=6, camera_height=1.65, placement="no-cabinets", homes=3,
                       progress=False)  # fmt: skip
     # the recipe's teacher: 95% on 100 episodes (docs/learning.md); random finds nothing here
     assert result["success_rate"] >= 4 / 6 and result["collisions_per_episode"] < 5
-    chance = evaluate(RandomPolicy(0), episodes=6, head_height=1.65, placement="no-cabinets",
+    chance = evaluate(RandomPolicy(0), episodes=6, camera_height=1.65, placement="no-cabinets",
                       homes=3, progress=False)  # fmt: skip
     assert chance["success_rate"] < result["success_rate"] - 0.5
     with pytest.raises(ValueError, match="odometry"):
@@ -310,7 +310,7 @@ def test_the_forward_planner_teacher_never_side_steps():
     from egoseek.learning.teachers import make_teacher
 
     teacher = make_teacher("planner-forward")
-    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, head_height=1.05,
+    env = make_env(small_memory_cpu(), seed=0, randomize_height=False, camera_height=1.05,
                    height_noise=0.0, placement="no-cabinets")  # fmt: skip
     obs, info = env.reset(seed=3)
     teacher.reset(info)

@@ -22,7 +22,7 @@ def test_compose_and_invert_are_pose_algebra():
 
 
 def env_frames(seed: int = 4):
-    env = SearchEnv(scene=[3], head_height=1.65, randomize_height=False, height_noise=0.0, seed=1)
+    env = SearchEnv(scene=[3], camera_height=1.65, randomize_height=False, height_noise=0.0, seed=1)
     obs, info = env.reset(seed=seed)
     return env, obs, info
 

@@ -131,7 +131,7 @@ def test_eval_runs_each_policy(tmp_path, name):
     spec = {"learned": str(tiny_policy_file(tmp_path)),
             "noisy": f"noisy:{tiny_policy_file(tmp_path)}"}.get(name, name)  # fmt: skip
     policy = load_policy(spec, seed=0)
-    env = make_env(small_cpu(), seed=0, randomize_height=False, head_height=1.65, height_noise=0.0)
+    env = make_env(small_cpu(), seed=0, randomize_height=False, camera_height=1.65, height_noise=0.0)
     episodes = []
     summary = evaluate_env(env, policy, 3, seed=0, progress=False, episodes_out=episodes)
     env.close()
@@ -142,7 +142,7 @@ def test_eval_runs_each_policy(tmp_path, name):
 
 
 def test_frontier_finds_targets_random_does_not():
-    env = make_env(small_cpu(), seed=0, randomize_height=False, head_height=1.65, height_noise=0.0,
+    env = make_env(small_cpu(), seed=0, randomize_height=False, camera_height=1.65, height_noise=0.0,
                    placement="no-cabinets", scene=[0, 1, 2])  # fmt: skip
     frontier = evaluate_env(env, load_policy("frontier"), 4, seed=1, progress=False)
     random = evaluate_env(env, load_policy("random", seed=0), 4, seed=1, progress=False)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -77,6 +78,21 @@ def test_y_up_obj_is_turned_when_z_up_finds_no_floor(tmp_path):
     scene = load_scene(path)
     assert scene.free_space.floor.area == pytest.approx(20.0, rel=0.01)
     assert scene.bounds[1, 2] == pytest.approx(2.5, abs=1e-4)
+
+
+def test_z_up_glb_is_read_z_up_with_one_warning(tmp_path):
+    """trimesh writes a Z-up mesh into a .glb unturned: read Y up, a wall would be the floor."""
+    path = tmp_path / "room.glb"
+    room_mesh().export(path)
+    with pytest.warns(UserWarning, match="read as Z up") as caught:
+        scene = load_scene(path)
+    assert len(caught) == 1
+    assert scene.free_space.floor.area == pytest.approx(20.0, rel=0.01)
+    path.with_suffix(".json").write_text(json.dumps({"up": "y"}))  # the sidecar still wins
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        y_up = load_scene(path)
+    assert y_up.free_space.floor.area < 15.0  # a wall taken for the floor, as the sidecar asked
 
 
 def test_deep_surfaces_are_cut_to_what_the_body_can_reach(tmp_path):

@@ -54,8 +54,8 @@ def test_the_noise_spreads_as_its_model_says():
 
 
 def test_search_env_gives_odometry_from_the_start_and_the_same_scenarios_with_noise():
-    clean = SearchEnv(scene=3, randomize_height=False, head_height=1.2, height_noise=0.05)
-    noisy = SearchEnv(scene=3, randomize_height=False, head_height=1.2, height_noise=0.05,
+    clean = SearchEnv(scene=3, randomize_height=False, camera_height=1.2, height_noise=0.05)
+    noisy = SearchEnv(scene=3, randomize_height=False, camera_height=1.2, height_noise=0.05,
                       odometry_noise=(0.02, 0.02))  # fmt: skip
     (obs_a, a), (obs_b, b) = clean.reset(seed=7), noisy.reset(seed=7)
     assert np.array_equal(a["body"].odometry, np.zeros(3)) and a["body"].camera_height == 1.2

@@ -67,7 +67,7 @@ def test_the_first_start_claims_the_seeded_episode():
     sim = CameraSim(scene=3, seed=5)
     first = sim.start_episode()
     assert sim.episode == 1
-    _, info = SearchEnv(scene=3, head_height=1.65).reset(seed=5)
+    _, info = SearchEnv(scene=3, camera_height=1.65).reset(seed=5)
     np.testing.assert_allclose(first[:3], info["state"][:3])  # x, y, yaw (its height is noisy)
     np.testing.assert_allclose(sim.env.target, info["target"])
     second = sim.start_episode()  # claimed already: a new episode

@@ -97,7 +97,7 @@ def look_at_floor_target(env, distance: float, facing: bool):
 
 
 def test_success_needs_distance_and_a_visible_target(room):
-    env = make_env(room, seed=0, head_height=1.05, height_noise=0.0)
+    env = make_env(room, seed=0, camera_height=1.05, height_noise=0.0)
     # close and visible: success, terminated, reward 10 - distance - 0.1
     obs, reward, terminated, truncated, info = look_at_floor_target(env, 0.45, facing=True)
     assert info["visible"] and obs["mask"][4:].sum() > 0
@@ -168,7 +168,7 @@ def test_height_randomisation_fixed_heights_and_noise(room):
         assert abs(info["state"][3] - info["height"]) <= 0.1  # the per-step noise
     assert min(heights) >= 1.0 and max(heights) <= 1.8 and np.std(heights) > 0.1
     for fixed in (0.45, 1.05, 1.65):
-        env = make_env(room, seed=0, head_height=fixed, height_noise=0.0)
+        env = make_env(room, seed=0, camera_height=fixed, height_noise=0.0)
         _, info = env.reset(options={"target": ON_FLOOR})
         _, _, _, _, info = env.step(STILL)
         assert info["height"] == fixed and info["state"][3] == fixed
