@@ -21,9 +21,9 @@ from egoseek.viewer.frames import (
     ViewConfig,
     depth_panel,
     render_frame,
-    write_video,
 )
 from egoseek.viewer.run_view import EpisodeTrack, write_summary
+from egoseek.viewer.video import write_video
 
 W, H = 640, 360  # the default view
 

@@ -5,7 +5,8 @@
   gaze (the camera frustum), the target and the path so far. :meth:`FrameRenderer.render` gives
   one frame: the third-person view with the first-person depth (target mask in red) beside it.
 - :func:`render_frame` is the same for a single picture, arrays in, picture out.
-- :class:`VideoWriter` and :func:`write_video` write frames to an mp4 (imageio-ffmpeg).
+- :class:`~egoseek.viewer.video.VideoWriter` and :func:`~egoseek.viewer.video.write_video`
+  (in ``video``) write frames to an mp4 (imageio-ffmpeg).
 
 :mod:`egoseek.viewer.run_view` builds on it: the pipeline's messages (live, or read from a log)
 into frames, and the summary picture (``write_summary``, ``render_log``).
@@ -17,9 +18,7 @@ Only colour is read back; multisampling is off anyway, for speed (see FrameRende
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -455,61 +454,3 @@ def _font(size: int):
     from PIL import ImageFont
 
     return ImageFont.load_default(size=size)
-
-
-# ---------------------------------------------------------------------------- video, summary
-
-
-class VideoWriter:
-    """Frames into an mp4 (H.264 through imageio-ffmpeg), one at a time; ``with`` closes it.
-
-    The file is opened at the first frame (no frames, no file). Every frame must have the
-    first one's size; odd sides are padded to even pixels, as H.264 needs.
-    """
-
-    def __init__(self, path: str | Path, fps: float = 10.0):
-        self.path, self.fps = Path(path), float(fps)
-        self.frames = 0
-        self._writer = None
-        self._shape: tuple | None = None
-
-    def append(self, frame: np.ndarray) -> None:
-        frame = np.asarray(frame, np.uint8)[:, :, :3]
-        if self._shape is None:
-            self._open(frame.shape)
-        elif frame.shape != self._shape:
-            raise ValueError(f"frame {self.frames} is {frame.shape}, the video is {self._shape}")
-        h, w = frame.shape[:2]
-        if h % 2 or w % 2:
-            frame = np.pad(frame, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
-        self._writer.append_data(frame)
-        self.frames += 1
-
-    def _open(self, shape: tuple) -> None:
-        import imageio.v2 as imageio
-
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._shape = shape
-        self._writer = imageio.get_writer(
-            self.path, fps=self.fps, codec="libx264", quality=7, macro_block_size=2,
-            ffmpeg_log_level="error",
-        )  # fmt: skip
-
-    def close(self) -> None:
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
-
-    def __enter__(self) -> VideoWriter:
-        return self
-
-    def __exit__(self, *_) -> None:
-        self.close()
-
-
-def write_video(frames: Iterable[np.ndarray], path: str | Path, fps: float = 10.0) -> int:
-    """Write ``frames`` (``[H, W, 3]`` uint8 each) to the mp4 ``path``; returns how many."""
-    with VideoWriter(path, fps) as writer:
-        for frame in frames:
-            writer.append(frame)
-    return writer.frames

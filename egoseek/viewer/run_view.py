@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .frames import FrameRenderer, VideoWriter, ViewConfig
+from .frames import FrameRenderer, ViewConfig
+from .video import VideoWriter
 
 
 @dataclass
