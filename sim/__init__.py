@@ -23,6 +23,7 @@ _EXPORTS = {
     "AbstractAgent": "agent",
     "AgentConfig": "agent",
     "SearchEnv": "task",
+    "EnvConfig": "task",
 }
 
 __all__ = sorted(_EXPORTS)

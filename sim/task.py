@@ -151,10 +151,13 @@ def _target_pose(placed: Any, rng: np.random.Generator) -> np.ndarray:
     return pose
 
 
-class SearchEnv(gym.Env):
-    """Find the target with egocentric depth + mask (paper section 4.1).
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """The search task's settings, one object (``SearchEnv(config=EnvConfig(...))``).
 
-    Args:
+    SearchEnv also takes them as keyword arguments, which override ``config``'s.
+
+    Fields:
         scene: a Scene, a mesh path, a seed, a list of seeds (a pool drawn per episode), or
             ``None`` for the training pool (seeds 0-999).
         camera_height: a fixed camera height for evaluation (the paper uses 0.45, 1.05, 1.65);
@@ -176,6 +179,43 @@ class SearchEnv(gym.Env):
             always draws anew).
         odometry_noise: the noise of the body's odometry (``sim.body_sense.OdometryNoise``, or
             ``(xy, yaw)``: metres and radians per moving step); none by default.
+    """
+
+    scene: Any = None
+    camera_height: float | None = None
+    placement: str = "no-cabinets"
+    image_size: int = 84
+    history: int = 5
+    randomize_height: bool = True
+    height_noise: float = 0.1
+    head_enabled: bool = True
+    seed: int | None = None
+    target: str | trimesh.Trimesh = "mustard_bottle"
+    agent_config: AgentConfig | None = None
+    max_steps: int = 100
+    success_distance: float = 0.5
+    height_range: tuple[float, float] = (1.0, 1.8)
+    scene_cache: int = 16
+    scene_repeat: int = 10
+    odometry_noise: OdometryNoise | tuple[float, float] | None = None
+
+    def check(self) -> None:
+        """Refuse settings the task cannot run with, naming the setting."""
+        if self.placement not in ("no-cabinets", "everywhere"):
+            raise ValueError(
+                f"unknown placement {self.placement!r}: use 'no-cabinets' or 'everywhere'"
+            )
+        if self.history < 1 or self.image_size < 5 or self.max_steps < 1:
+            raise ValueError("history >= 1, image_size >= 5 and max_steps >= 1 are required")
+        h = self.camera_height
+        if h is not None and not 0.05 < h < 3.0:
+            raise ValueError(f"camera_height {h} m is not a camera height (0.05-3 m)")
+
+
+class SearchEnv(gym.Env):
+    """Find the target with egocentric depth + mask (paper section 4.1).
+
+    Settings: :class:`EnvConfig` (``config``), or its fields as keyword arguments.
 
     ``info["body"]`` is what a searcher may know of its body (``BodySense``: odometry from the
     episode's start, nominal camera height); ``info["state"]``, the exact pose, is the
@@ -184,53 +224,31 @@ class SearchEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(
-        self,
-        scene: Any = None,
-        camera_height: float | None = None,
-        placement: str = "no-cabinets",
-        image_size: int = 84,
-        history: int = 5,
-        randomize_height: bool = True,
-        height_noise: float = 0.1,
-        head_enabled: bool = True,
-        seed: int | None = None,
-        target: str | trimesh.Trimesh = "mustard_bottle",
-        agent_config: AgentConfig | None = None,
-        max_steps: int = 100,
-        success_distance: float = 0.5,
-        height_range: tuple[float, float] = (1.0, 1.8),
-        scene_cache: int = 16,
-        scene_repeat: int = 10,
-        odometry_noise: OdometryNoise | tuple[float, float] | None = None,
-    ) -> None:
-        if placement not in ("no-cabinets", "everywhere"):
-            raise ValueError(f"unknown placement {placement!r}: use 'no-cabinets' or 'everywhere'")
-        if history < 1 or image_size < 5 or max_steps < 1:
-            raise ValueError("history >= 1, image_size >= 5 and max_steps >= 1 are required")
-        if camera_height is not None and not 0.05 < camera_height < 3.0:
-            raise ValueError(f"camera_height {camera_height} m is not a camera height (0.05-3 m)")
-        self.placement = placement
-        self.image_size, self.history = int(image_size), int(history)
-        self.camera_height = camera_height
-        self.randomize_height, self.height_noise = bool(randomize_height), float(height_noise)
-        self.height_range = tuple(float(h) for h in height_range)
-        self.max_steps, self.success_distance = int(max_steps), float(success_distance)
-        config = agent_config or AgentConfig()
-        if config.head_enabled != head_enabled:
-            config = dataclasses.replace(config, head_enabled=head_enabled)
-        self.agent_config = config
-        self.target_mesh, self.target_name = _load_target_mesh(target)
-        camera_kwargs = {"width": image_size, "height": image_size}
-        self.scenes = SceneSource(scene, camera_kwargs, scene_cache, scene_repeat)
+    def __init__(self, config: EnvConfig | None = None, **settings: Any) -> None:
+        c = dataclasses.replace(config or EnvConfig(), **settings)
+        c.check()
+        self.placement = c.placement
+        self.image_size, self.history = int(c.image_size), int(c.history)
+        self.camera_height = c.camera_height
+        self.randomize_height, self.height_noise = bool(c.randomize_height), float(c.height_noise)
+        self.height_range = tuple(float(h) for h in c.height_range)
+        self.max_steps, self.success_distance = int(c.max_steps), float(c.success_distance)
+        agent = c.agent_config or AgentConfig()
+        if agent.head_enabled != c.head_enabled:
+            agent = dataclasses.replace(agent, head_enabled=c.head_enabled)
+        self.agent_config = agent
+        self.target_mesh, self.target_name = _load_target_mesh(c.target)
+        camera_kwargs = {"width": c.image_size, "height": c.image_size}
+        self.scenes = SceneSource(c.scene, camera_kwargs, c.scene_cache, c.scene_repeat)
+        odometry_noise = c.odometry_noise
         if odometry_noise is not None and not isinstance(odometry_noise, OdometryNoise):
             odometry_noise = OdometryNoise(*odometry_noise)
         self.odometry = Odometry(odometry_noise)
 
         size = self.image_size
         mask_low, mask_high = _mask_bounds()
-        head_low = np.array([config.tilt_limits[0], config.pan_limits[0]], np.float32)
-        head_high = np.array([config.tilt_limits[1], config.pan_limits[1]], np.float32)
+        head_low = np.array([agent.tilt_limits[0], agent.pan_limits[0]], np.float32)
+        head_high = np.array([agent.tilt_limits[1], agent.pan_limits[1]], np.float32)
         self.observation_space = gym.spaces.Dict(
             {
                 "depth": gym.spaces.Box(0.0, 1.0, (self.history, size, size), np.float32),
@@ -244,7 +262,7 @@ class SearchEnv(gym.Env):
         self.camera: DepthCamera | None = None
         self.agent: AbstractAgent | None = None
         self.target = np.zeros(3)
-        self._first_seed = seed
+        self._first_seed = c.seed
         self._geodesic = None
         self._history: ObservationHistory | None = None
         self._visible = False

@@ -274,3 +274,20 @@ def test_gymnasium_env_checker_passes_without_warnings():
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # any checker warning fails the test
         check_env(SearchEnv(scene=3, seed=0), skip_render_check=True)
+
+
+def test_env_config_and_keywords_build_the_same_env():
+    """EnvConfig is the settings object; keyword arguments override its fields."""
+    from egoseek.sim.task import EnvConfig
+
+    config = EnvConfig(scene=[3], camera_height=1.2, randomize_height=False, height_noise=0.0)
+    a = SearchEnv(config=config, seed=4)
+    b = SearchEnv(scene=[3], camera_height=1.2, randomize_height=False, height_noise=0.0, seed=4)
+    obs_a, info_a = a.reset()
+    obs_b, info_b = b.reset()
+    assert np.array_equal(obs_a["depth"], obs_b["depth"])
+    assert np.array_equal(info_a["state"], info_b["state"])
+    with pytest.raises(ValueError, match="camera_height"):
+        SearchEnv(config=config, camera_height=9.0)
+    with pytest.raises(TypeError):
+        SearchEnv(config=config, head_hight=1.0)
