@@ -81,7 +81,7 @@ def bench_train(
 ) -> dict:
     import torch
 
-    from .sac_curl import cpu, paper
+    from .sac_config import cpu, paper
 
     if threads:
         torch.set_num_threads(threads)

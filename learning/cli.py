@@ -159,7 +159,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise CliError(f"--steps must be 0 or more, got {args.steps}")
     import torch
 
-    from .sac_curl import RECIPES
+    from .sac_config import RECIPES
     from .train import train
 
     if args.threads:

@@ -75,7 +75,7 @@ class EgoMemory:
 
     @classmethod
     def for_config(cls, cfg) -> EgoMemory:
-        """The memory a recipe (``sac_curl.Config``) uses."""
+        """The memory a recipe (``sac_config.Config``) uses."""
         return cls(cfg.memory_size, cfg.memory_cell, planner=cfg.memory_planner)
 
     @property

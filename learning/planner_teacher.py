@@ -36,9 +36,9 @@ class PlannerTeacherConfig:
     """Knobs of the planner teacher (metres and radians)."""
 
     memory_size: int = 64
-    """The memory's egocentric side in cells (``sac_curl.cpu()``'s)."""
+    """The memory's egocentric side in cells (``sac_config.cpu()``'s)."""
     memory_cell: float = 0.3
-    """The memory's cell size (``sac_curl.cpu()``'s)."""
+    """The memory's cell size (``sac_config.cpu()``'s)."""
     walk_pan: float = 0.9
     """Amplitude of the head's side-to-side scan while exploring."""
     walk_tilt: float = -0.35

@@ -59,7 +59,8 @@ class LearnedPolicy:
     def __init__(self, payload: dict, device: str = "cpu", source: str = ""):
         import torch
 
-        from .sac_curl import Actor, Config, Encoder
+        from .sac_config import Config
+        from .sac_curl import Actor, Encoder
 
         self.config = Config.from_dict(payload["config"])
         self.meta = {k: v for k, v in payload.items() if k not in ("actor", "config")}

@@ -24,7 +24,8 @@ from .checkpoint import load_checkpoint
 from .memory import vector_width
 from .policy import network_obs, policy_payload, preprocess_depth
 from .replay import FrameReplay, concat_batches
-from .sac_curl import Config, SacCurl
+from .sac_config import Config
+from .sac_curl import SacCurl
 
 CHECKPOINT = "checkpoint.pt"
 POLICY = "policy.pt"

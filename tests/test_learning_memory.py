@@ -20,7 +20,8 @@ from egoseek.learning.memory import (
     vector_width,
 )
 from egoseek.learning.policy import LearnedPolicy, PolicyError, policy_payload
-from egoseek.learning.sac_curl import SacCurl, cpu
+from egoseek.learning.sac_config import cpu
+from egoseek.learning.sac_curl import SacCurl
 from egoseek.learning.serving import PolicyServer
 from egoseek.learning.train import Trainer, make_env, train
 from egoseek.messages import ActRequest, BodyPose, DepthImage

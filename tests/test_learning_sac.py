@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from egoseek.learning.replay import FrameReplay, center_crop, random_crop, to_uint8
-from egoseek.learning.sac_curl import Config, SacCurl, cpu, paper, soft_update
+from egoseek.learning.sac_config import Config, cpu, paper
+from egoseek.learning.sac_curl import SacCurl, soft_update
 
 
 def tiny(**overrides) -> Config:

@@ -14,7 +14,8 @@ import torch
 from egoseek.learning.evaluate import evaluate_env, spl
 from egoseek.learning.policy import LearnedPolicy, PolicyError, load_policy, policy_payload
 from egoseek.learning.replay import FrameReplay
-from egoseek.learning.sac_curl import SacCurl, cpu, paper
+from egoseek.learning.sac_config import cpu, paper
+from egoseek.learning.sac_curl import SacCurl
 from egoseek.learning.train import Trainer, make_env, newest_frame, train
 
 SMALL = dict(hidden_dim=16, latent_dim=8, conv_filters=4, train_homes=1, eval_episodes=1,
@@ -131,7 +132,9 @@ def test_eval_runs_each_policy(tmp_path, name):
     spec = {"learned": str(tiny_policy_file(tmp_path)),
             "noisy": f"noisy:{tiny_policy_file(tmp_path)}"}.get(name, name)  # fmt: skip
     policy = load_policy(spec, seed=0)
-    env = make_env(small_cpu(), seed=0, randomize_height=False, camera_height=1.65, height_noise=0.0)
+    env = make_env(
+        small_cpu(), seed=0, randomize_height=False, camera_height=1.65, height_noise=0.0
+    )
     episodes = []
     summary = evaluate_env(env, policy, 3, seed=0, progress=False, episodes_out=episodes)
     env.close()

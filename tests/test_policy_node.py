@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from egoseek.learning.policy import PolicyError, load_policy, policy_payload
-from egoseek.learning.sac_curl import SacCurl, cpu
+from egoseek.learning.sac_config import cpu
+from egoseek.learning.sac_curl import SacCurl
 from egoseek.learning.serving import PolicyServer
 from egoseek.messages import Action, ActReply, ActRequest, DepthImage, HeadState
 from egoseek.sim.mask_features import mask_features
