@@ -3,7 +3,7 @@
 The observation holds the last K depth frames (newest first). Storing stacked float32
 observations for both ``obs`` and ``next_obs`` costs ``2 * K * 4 = 40`` times more memory than one
 uint8 frame per step; for the paper's 100k buffer of 100x100 frames that is 40 GB against 1 GB
-(docs/learning.md). So the buffer keeps a stream of steps, one slot per observation, and
+(too much for any machine here). So the buffer keeps a stream of steps, one slot per observation, and
 rebuilds the K-frame stacks at sampling time from the slots before it. A slot records which
 step of its episode it is, so stacks never reach into the previous episode: before an episode's
 first frame the stack repeats that first frame, exactly like SearchEnv's history at reset.
