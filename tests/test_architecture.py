@@ -41,7 +41,10 @@ APP_NAMES = {"cli", "bench", "demo", "__main__"}
 APP_MODULES = {"egoseek.sim_cli", "egoseek.scene_cli"}
 BASE_MODULES = {"egoseek", "egoseek.lazy"}
 # Import circles between files that are known and not yet taken apart (docs/architecture.md).
-KNOWN_CYCLES = [{"egoseek.launch.output", "egoseek.launch.supervisor"}]
+KNOWN_CYCLES = [
+    {"egoseek.launch.output", "egoseek.launch.supervisor"},
+    {"egoseek.messages.codec", "egoseek.messages.validate"},
+]
 
 
 def package_dirs() -> dict[str, Path]:

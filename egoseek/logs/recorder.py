@@ -14,10 +14,16 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from egoseek.messages import Header
+from egoseek.messages import DecodeError, Header, decode, message_type
+from egoseek.runtime.queues import QueuePolicy
+from egoseek.runtime.topics import RateLimitedLog
 
 from .signals import stop_on_signals
 from .writer import LogWriter
+
+# A recorder should miss nothing: a deep queue rides out a slow disk or a busy core; past it the
+# oldest messages are dropped, counted and reported at the end (never the file's contents).
+RECORDER_QUEUE = QueuePolicy(keep_last=100_000, max_bytes=512 * 2**20)
 
 
 class Recorder:
@@ -36,13 +42,17 @@ class Recorder:
         self.started = time.monotonic()
         self.error: str | None = None
         self._stop = threading.Event()
-        for topic in self.topics or [None]:
-            node.subscribe_raw(topic, self._on_message)
+        self.bad_bodies = 0  # messages of a known type whose body does not decode: not written
+        self._problems = RateLimitedLog(node.log)
+        self.subscriptions = [
+            node.subscribe_raw(topic, self._on_message, queue=RECORDER_QUEUE)
+            for topic in self.topics or [None]
+        ]
         self._flusher = threading.Thread(target=self._flush_loop, name="log-flush", daemon=True)
         self._flusher.start()
 
     def _on_message(self, topic: str, header: Header, body: memoryview, arrays: list) -> None:
-        if self.error is not None:
+        if self.error is not None or not self._decodes(topic, header, body, arrays):
             return
         try:
             self.writer.write(topic, header, body, arrays)
@@ -50,6 +60,24 @@ class Recorder:
             self.error = f"cannot write {self.writer.path}: {exc}"
             self.node.log.error("%s; stopping the recording", self.error)
             self.node.shutdown()
+
+    def _decodes(self, topic: str, header: Header, body: memoryview, arrays: list) -> bool:
+        """Whether a message of a type this build knows (same schema) decodes, as every reader
+        of the log will decode it; one that does not is counted, logged and not written.
+        Messages of other types or schema versions are written as they came."""
+        try:
+            cls = message_type(header.type)
+        except KeyError:
+            return True
+        if cls.SCHEMA_HASH != header.hash:
+            return True
+        try:
+            decode(cls, body, arrays)
+        except DecodeError as exc:
+            self.bad_bodies += 1
+            self._problems.warning((topic, "body"), f"not recording a message on {topic!r}: {exc}")
+            return False
+        return True
 
     def _flush_loop(self) -> None:
         period = self.writer.flush_interval_s / 4
@@ -61,13 +89,26 @@ class Recorder:
                 self.node.shutdown()
                 return
 
+    @property
+    def dropped(self) -> int:
+        """Messages the recorder's queues dropped because it fell behind (not recorded)."""
+        return sum(sub.queue.dropped_overflow for sub in self.subscriptions)
+
+    @property
+    def refused(self) -> int:
+        """Malformed messages (a bad header, topic or body) that were not recorded."""
+        return self.bad_bodies + sum(sub.queue.dropped_bad for sub in self.subscriptions)
+
     def progress(self) -> str:
-        """One status line: messages, megabytes, topics, seconds."""
+        """One status line: messages, megabytes, topics, seconds (and drops, if any)."""
         stats = self.writer.stats
-        return (
+        line = (
             f"recording {self.writer.path}: {stats.messages} msgs, {stats.bytes / 1e6:.1f} MB, "
             f"{len(stats.topics)} topics, {time.monotonic() - self.started:.1f} s"
         )
+        if self.dropped:
+            line += f", {self.dropped} dropped (the recorder fell behind)"
+        return line
 
     def run(
         self,
