@@ -24,7 +24,8 @@ from .checkpoint import load_checkpoint
 from .memory import vector_width
 from .policy import network_obs, policy_payload, preprocess_depth
 from .replay import FrameReplay, concat_batches
-from .sac_curl import Config, SacCurl
+from .sac_config import Config
+from .sac_curl import SacCurl
 
 CHECKPOINT = "checkpoint.pt"
 POLICY = "policy.pt"
@@ -292,7 +293,7 @@ class Trainer:
         from .policy import LearnedPolicy
 
         if self._eval_env is None:  # kept for the whole run: building the homes is the slow part
-            settings = dict(randomize_height=False, head_height=1.65, height_noise=0.0,
+            settings = dict(randomize_height=False, camera_height=1.65, height_noise=0.0,
                             placement="no-cabinets")  # fmt: skip
             self._eval_env = make_env(self.cfg, self.seed, self.head_enabled,
                                       **{**self.env_overrides, **settings})  # fmt: skip

@@ -16,7 +16,6 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -70,11 +69,6 @@ class MotionChunk:
     def with_head(self, head: np.ndarray) -> MotionChunk:
         """The same motion with ``head`` [M, 2] in place of the generator's."""
         return dataclasses.replace(self, head=np.asarray(head, dtype=np.float64))
-
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    """Angle(s) wrapped to [-pi, pi)."""
-    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
 
 
 def check_plan(states: np.ndarray, M: int) -> np.ndarray:
@@ -169,34 +163,3 @@ def plan_radius(generator: MotionGenerator, abstract_radius: float = 0.25) -> fl
     """The clearance plans for ``generator`` keep from furniture: its footprint plus how far it
     strays from a plan (``plan_margin``), and never less than the abstract agent's radius."""
     return max(abstract_radius, generator.footprint_radius + generator.plan_margin)
-
-
-GENERATORS = ("fetch", "biped", "pfnn")
-
-
-def make_generator(name: str, **kwargs: Any) -> MotionGenerator:
-    """Build a motion generator by name: ``fetch``, ``biped`` or ``pfnn``.
-
-    ``pfnn`` needs ``pfnn_weights=DIR`` (see docs/motion.md); other keyword arguments go to the
-    generator's config. ``pfnn_weights`` is ignored by the other generators, so callers can pass
-    their command line through unchanged.
-    """
-    weights = kwargs.pop("pfnn_weights", None)
-    if name == "fetch":
-        from .fetch import FetchGenerator
-
-        return FetchGenerator(**kwargs)
-    if name == "biped":
-        from .biped import BipedGenerator
-
-        return BipedGenerator(**kwargs)
-    if name == "pfnn":
-        from .pfnn import PFNNGenerator
-
-        if weights is None:
-            raise ValueError(
-                "the pfnn motion generator needs its weights: pass --pfnn-weights DIR "
-                "(a folder with W0_000.bin ... Ystd.bin; see docs/motion.md)"
-            )
-        return PFNNGenerator(weights, **kwargs)
-    raise ValueError(f"unknown motion generator {name!r}; choose one of {', '.join(GENERATORS)}")

@@ -14,7 +14,9 @@ import time
 
 import numpy as np
 
-from .base import FRAME_DT, STEP_DT, MotionGenerator, PlanPath, wrap_angle
+from egoseek.sim.agent import wrap_angle
+
+from .base import FRAME_DT, STEP_DT, MotionGenerator, PlanPath
 
 STEPS = 24  # every bench plan is followed for 24 steps (3.6 s)
 

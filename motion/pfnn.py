@@ -35,8 +35,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from egoseek.sim.agent import wrap_angle as wrap
+
 from .base import FRAME_DT, FRAMES_PER_STEP, MotionChunk, MotionGenerator, PlanPath, check_plan
-from .base import wrap_angle as wrap
 from .footlock import FootLock
 from .pfnn_weights import (  # noqa: F401  (re-exported: the loader's names)
     JOINT_NAMES,
@@ -66,6 +67,12 @@ OUT_VEL = OUT_POS + NJ * 3
 # offsets in the input vector X
 IN_GAIT = 4 * W
 IN_JOINTS = 10 * W
+
+
+# The camera's height once the published model stands (m): its Head joint plus
+# PFNNConfig.eye_above_head_joint, measured from the weights. What the graph reports for pfnn
+# before (or without) loading them; the generator itself reads its height from the pose.
+STANDING_CAMERA_HEIGHT = 1.48
 
 
 @dataclass

@@ -21,7 +21,8 @@ RANGES = {"rate": "[0, inf)", "baud": "[0, inf)"}  # 0: the driver's / the rig c
 def main() -> None:
     import signal
 
-    from egoseek.hardware.head_driver import apply_command, make_head
+    from egoseek.hardware.head_driver import apply_command
+    from egoseek.hardware.heads import make_head
     from egoseek.messages import HeadCommand, HeadState
     from egoseek.runtime import Node
 

@@ -12,8 +12,7 @@ from PIL import Image
 
 from egoseek.motion import make_generator
 from egoseek.sim import DepthCamera, camera_pose_from_state, load_target, make_home
-from egoseek.sim.run_view import EpisodeTrack, write_summary
-from egoseek.sim.viewer import (
+from egoseek.viewer.frames import (
     CAPTION,
     COLOURS,
     FrameRenderer,
@@ -22,8 +21,9 @@ from egoseek.sim.viewer import (
     ViewConfig,
     depth_panel,
     render_frame,
-    write_video,
 )
+from egoseek.viewer.run_view import EpisodeTrack, write_summary
+from egoseek.viewer.video import write_video
 
 W, H = 640, 360  # the default view
 
