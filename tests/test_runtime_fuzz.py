@@ -48,6 +48,11 @@ def test_ten_thousand_bad_messages_per_socket_kind_stop_nothing(
     chatter = good.publisher("chatter", String)
     publish_until_heard(good, chatter, listener, lambda: String("before"), "heard: before")
     hub.wait_for(lambda g: "echo" in g["services"] and "recorder" in str(g["nodes"]))
+    # the listener hearing `good` says nothing of when the recorder connected to it (it learns
+    # of new publishers by heartbeat, 0.25 s): go on saying "before" for 2 s more
+    for _ in range(40):
+        chatter.publish(String("before"))
+        good.spin_once(0.05)
 
     raw = socket_to(zmq.PUB, parse_hub_address(hub.address).publish)
     viewer.spin_until(lambda: False, timeout=0.3)  # the proxy has the subscriptions
