@@ -73,3 +73,13 @@ def make_node(hub):
     yield make
     for node in nodes:
         node.close()
+
+
+@pytest.fixture(autouse=True)
+def no_leftover_cli_processes():
+    """A test that fails before its ``egoseek`` subprocess finishes leaves none behind."""
+    yield
+    from test_logs_graph import Cli
+
+    Cli.kill_leftovers()
+

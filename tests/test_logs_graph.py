@@ -59,7 +59,11 @@ def publisher(spawn_node, tmp_path):
 
 
 class Cli:
-    """``python -m egoseek ARGS`` in the hub's environment; stderr goes to a file."""
+    """``python -m egoseek ARGS`` in the hub's environment; stderr goes to a file. A process
+    still running when its test ends (a failed assertion before ``finish``) is killed by
+    ``kill_leftovers``."""
+
+    running: list[subprocess.Popen] = []
 
     def __init__(self, hub, tmp_path: Path, *args: str, env: dict | None = None) -> None:
         self.err_path = tmp_path / f"cli-{args[0]}-{time.monotonic_ns()}.err"
@@ -71,6 +75,15 @@ class Cli:
                 stderr=err,
                 text=True,
             )
+        Cli.running.append(self.proc)
+
+    @classmethod
+    def kill_leftovers(cls) -> None:
+        for proc in cls.running:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(timeout=10)
+        cls.running.clear()
 
     def stderr(self) -> str:
         return self.err_path.read_text()
