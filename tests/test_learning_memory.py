@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from egoseek.learning.checkpoint import load_checkpoint
 from egoseek.learning.mapping import OccupancyMap, shortest_path
 from egoseek.learning.memory import (
     LAYERS,
@@ -439,8 +440,8 @@ def test_the_cpu_recipe_trains_and_resumes_with_memory(tmp_path):
     first.run(stop_at_step=60)
     resumed = train(cfg, tmp_path / "split", recipe="cpu", resume=True, progress_bar=False)
     assert resumed.step == 120
-    a = torch.load(tmp_path / "whole" / "checkpoint.pt", weights_only=False)
-    b = torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=False)
+    a = load_checkpoint(tmp_path / "whole" / "checkpoint.pt")
+    b = load_checkpoint(tmp_path / "split" / "checkpoint.pt")
     for key, value in a["agent"]["actor"].items():
         assert torch.equal(value, b["agent"]["actor"][key]), key
     np.testing.assert_array_equal(a["replay"]["arrays"]["memory"], b["replay"]["arrays"]["memory"])
@@ -455,8 +456,8 @@ def test_a_run_interrupted_between_dagger_rounds_resumes_to_the_same_policy(tmp_
     assert first.progress.imitation_phases == 2 and not first.progress.demos_done
     resumed = train(cfg, tmp_path / "split", recipe="cpu", resume=True, progress_bar=False)
     assert resumed.demos_done and resumed.imitation_phases == 3 and resumed.wall_s > 0
-    a = torch.load(tmp_path / "whole" / "policy.pt", weights_only=False)
-    b = torch.load(tmp_path / "split" / "policy.pt", weights_only=False)
+    a = load_checkpoint(tmp_path / "whole" / "policy.pt")
+    b = load_checkpoint(tmp_path / "split" / "policy.pt")
     for key, value in a["actor"].items():
         assert torch.equal(value, b["actor"][key]), key
     assert (tmp_path / "split" / "metrics.jsonl").read_text().count("\n") == 1  # step 0's line

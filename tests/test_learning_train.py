@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+from egoseek.learning.checkpoint import load_checkpoint
 from egoseek.learning.evaluate import evaluate_env, spl
 from egoseek.learning.policy import LearnedPolicy, PolicyError, load_policy, policy_payload
 from egoseek.learning.replay import FrameReplay
@@ -100,8 +101,8 @@ def test_interrupted_and_resumed_run_equals_an_uninterrupted_one(tmp_path):
     assert first.progress.step < 200
     resumed = train(cfg, tmp_path / "split", recipe="cpu", resume=True, progress_bar=False)
     assert resumed.step == 200
-    a = torch.load(tmp_path / "whole" / "checkpoint.pt", weights_only=False)
-    b = torch.load(tmp_path / "split" / "checkpoint.pt", weights_only=False)
+    a = load_checkpoint(tmp_path / "whole" / "checkpoint.pt")
+    b = load_checkpoint(tmp_path / "split" / "checkpoint.pt")
     for name in ("critic", "critic_target", "actor", "curl"):
         for key, value in a["agent"][name].items():
             assert torch.equal(value, b["agent"][name][key]), (name, key)
