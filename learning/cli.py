@@ -168,11 +168,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise CliError("--device cuda: torch sees no CUDA device here; use --device cpu")
     if args.recipe == "search":
         return _train_search(args)
-    search_only = ("rounds", "episodes_per_round", "updates_per_round", "rl_iterations",
-                   "rl_episodes", "train_homes", "teacher")  # fmt: skip
-    given = [k for k in search_only if getattr(args, k) is not None]
+    given = [k for k in (*SEARCH_COUNTS, "teacher") if getattr(args, k) is not None]
     if given:
-        flags = ", ".join("--homes" if k == "train_homes" else f"--{k.replace('_', '-')}" for k in given)
+        flags = ", ".join(_flag(k) for k in given)
         raise CliError(f"{flags}: only --recipe search takes these (this is --recipe {args.recipe})")
     cfg = RECIPES[args.recipe]()
     if args.steps is not None:
@@ -188,6 +186,13 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 NO_HEAD_TILT = -0.35
 """``--recipe search --no-head``: the locked head's tilt (rad)."""
+SEARCH_COUNTS = ("rounds", "episodes_per_round", "updates_per_round", "rl_iterations",
+                 "rl_episodes", "train_homes")  # fmt: skip
+"""The ``SearchRecipe`` counts ``train --recipe search`` takes as flags."""
+
+
+def _flag(field: str) -> str:
+    return "--homes" if field == "train_homes" else f"--{field.replace('_', '-')}"
 
 
 def _train_search(args: argparse.Namespace) -> int:
@@ -199,13 +204,10 @@ def _train_search(args: argparse.Namespace) -> int:
         raise CliError("--recipe search takes --rounds, --episodes-per-round, --updates-per-round, "
                        "--rl-iterations, --rl-episodes, --homes, --teacher and --no-head (not --steps or "
                        "--device)")  # fmt: skip
-    names = ("rounds", "episodes_per_round", "updates_per_round", "rl_iterations", "rl_episodes",
-             "train_homes")  # fmt: skip
-    changes = {k: v for k in names if (v := getattr(args, k)) is not None}
+    changes = {k: v for k in SEARCH_COUNTS if (v := getattr(args, k)) is not None}
     for key, value in changes.items():
         if value < (0 if key == "rl_iterations" else 1):
-            flag = "--homes" if key == "train_homes" else f"--{key.replace('_', '-')}"
-            raise CliError(f"{flag} must be positive, got {value}")
+            raise CliError(f"{_flag(key)} must be positive, got {value}")
     if args.no_head:  # locked at the tilt the searcher walks with, not level (SearchRecipe)
         changes["locked_tilt"] = NO_HEAD_TILT
     if args.teacher is not None:

@@ -198,6 +198,9 @@ def test_egoseek_train_recipe_search_from_the_command_line(tmp_path):
     assert bad.returncode == 2 and "--recipe search takes --rounds" in bad.stderr
     bad = subprocess.run(cmd + ["--homes", "0"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--homes must be positive" in bad.stderr
+    other = [a if a != "search" else "cpu" for a in cmd] + ["--teacher", "exit"]
+    bad = subprocess.run(other, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--teacher: only --recipe search takes these" in bad.stderr
 
 
 def test_the_shipped_searcher_loads_and_searches_from_its_body_sense():
