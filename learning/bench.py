@@ -34,12 +34,16 @@ def _filled_replay(cfg, steps: int, seed: int):
     return replay
 
 
-def time_updates(cfg, updates: int, device: str, seed: int = 0, cloning: bool = False) -> float:
+def time_updates(cfg, updates: int, device: str, seed: int = 0, cloning: bool = False,
+                 replay=None) -> float:  # fmt: skip
     """Mean seconds of one full SAC+CURL update (or, with ``cloning``, one behaviour-cloning
-    update), sampling and cropping included, after one warm-up."""
+    update), sampling and cropping included, after one warm-up. ``replay``: one filled for
+    ``cfg`` already (else one a little larger than a batch is played: an update's cost does not
+    depend on how many steps the replay holds)."""
     from .sac_curl import SacCurl
 
-    replay = _filled_replay(cfg, max(200, cfg.batch_size * 2), seed)
+    if replay is None:
+        replay = _filled_replay(cfg, cfg.batch_size + 4 * cfg.history, seed)
     agent = SacCurl(cfg, device=device, seed=seed)
     rng = np.random.default_rng(seed)
     update = agent.update_bc if cloning else agent.update
@@ -85,11 +89,13 @@ def bench_train(
 
     if threads:
         torch.set_num_threads(threads)
+    cpu_replay = _filled_replay(cpu(), cpu().batch_size + 4 * cpu().history, 0)
+    cpu_update = time_updates(cpu(), updates, device, cloning=True, replay=cpu_replay)
     return {
         "paper_update_s": round(time_updates(paper(), updates, device), 4),
         # the CPU recipe's update is behaviour cloning (SAC after it is optional: --steps)
-        "cpu_update_s": round(time_updates(cpu(), updates, device, cloning=True), 4),
-        "cpu_sac_update_s": round(time_updates(cpu(), updates, device), 4),
+        "cpu_update_s": round(cpu_update, 4),
+        "cpu_sac_update_s": round(time_updates(cpu(), updates, device, replay=cpu_replay), 4),
         "env_steps_per_s": round(env_steps_per_s(cpu(), env_steps, device), 1),
         "torch_threads": torch.get_num_threads(),
         "device": device,

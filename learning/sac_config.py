@@ -27,6 +27,9 @@ class Config:
     home; ``eval --split train`` uses the same seeds, ``held-out`` seeds from 1000)."""
     total_steps: int = 750_000
     """Environment steps of training (Table 2: 0.75 M)."""
+    max_steps: int = 100
+    """Steps before an episode is truncated, in training and in its evaluations (T_max, section
+    4.1: 100, as in ``egoseek eval``)."""
     buffer_size: int = 100_000
     """Replay capacity in steps; each frame is stored once, as uint8 (Table 2: 100,000)."""
     gamma: float = 0.99

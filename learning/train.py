@@ -51,6 +51,7 @@ def make_env(cfg: Config, seed: int, head_enabled: bool = True, **overrides):
         randomize_height=True,
         head_enabled=head_enabled,
         seed=seed,
+        max_steps=cfg.max_steps,
     )
     kwargs.update(overrides)
     return SearchEnv(**kwargs)

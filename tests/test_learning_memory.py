@@ -428,27 +428,8 @@ def test_a_memory_policy_repeats_itself_after_reset(tmp_path):
     np.testing.assert_array_equal(episode(), episode())
 
 
-def test_the_cpu_recipe_trains_and_resumes_with_memory(tmp_path):
-    cfg = small_memory_cpu()
-    whole = Trainer(cfg, tmp_path / "whole", recipe="cpu", progress_bar=False)
-    whole.run()
-    assert whole.replay.memory.shape[1:] == (16, 16) and whole.replay.memory.any()
-    batch = whole.sample()
-    assert batch.memory.shape == (8, 16, 16) and batch.prev_action.shape == (8, 5)
-    # the replay's maps are the ones the policy builds for the same episode
-    first = Trainer(cfg, tmp_path / "split", recipe="cpu", progress_bar=False)
-    first.run(stop_at_step=60)
-    resumed = train(cfg, tmp_path / "split", recipe="cpu", resume=True, progress_bar=False)
-    assert resumed.step == 120
-    a = load_checkpoint(tmp_path / "whole" / "checkpoint.pt")
-    b = load_checkpoint(tmp_path / "split" / "checkpoint.pt")
-    for key, value in a["agent"]["actor"].items():
-        assert torch.equal(value, b["agent"]["actor"][key]), key
-    np.testing.assert_array_equal(a["replay"]["arrays"]["memory"], b["replay"]["arrays"]["memory"])
-
-
 def test_a_run_interrupted_between_dagger_rounds_resumes_to_the_same_policy(tmp_path):
-    cfg = small_memory_cpu(dagger_rounds=2, total_steps=0)
+    cfg = small_memory_cpu(dagger_rounds=2, total_steps=0, max_steps=30)
     whole = Trainer(cfg, tmp_path / "whole", recipe="cpu", progress_bar=False)
     whole.run()
     first = Trainer(cfg, tmp_path / "split", recipe="cpu", progress_bar=False)

@@ -47,8 +47,8 @@ def small_cpu(**overrides):
 
 
 def test_paper_recipe_runs_on_the_search_env(tmp_path):
-    progress = train(small_paper(), tmp_path, recipe="paper", progress_bar=False)
-    assert progress.step == 200 and progress.episode >= 2
+    progress = train(small_paper(max_steps=30), tmp_path, recipe="paper", progress_bar=False)
+    assert progress.step == 200 and progress.episode >= 200 // 30  # max_steps truncates them
     assert (tmp_path / "checkpoint.pt").is_file() and any((tmp_path / "tb").iterdir())
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -61,16 +61,6 @@ def test_paper_recipe_runs_on_the_search_env(tmp_path):
     assert policy.image_size == 100 and policy.meta["recipe"] == "paper"
     metrics = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
     assert metrics[-1]["step"] == 200 and metrics[-1]["episodes"] == 1
-
-
-def test_cpu_recipe_runs_with_demonstrations(tmp_path):
-    trainer = Trainer(small_cpu(update_every=4), tmp_path, recipe="cpu", progress_bar=False)
-    trainer.run()
-    assert trainer.progress.demos_done and trainer.demos.written > 2
-    assert trainer.replay.written == 200 + trainer.progress.episode  # one slot per obs
-    assert trainer.agent.updates == 50  # update_every 4, learning_starts 0
-    batch = trainer.sample()
-    assert batch.demo.sum() == 2 and batch.depth.shape == (8, 5, 42, 42)  # 25% of 8 from demos
 
 
 def test_replay_frames_equal_the_env_observation(tmp_path):
@@ -92,21 +82,32 @@ def test_replay_frames_equal_the_env_observation(tmp_path):
     env.close()
 
 
-def test_interrupted_and_resumed_run_equals_an_uninterrupted_one(tmp_path):
-    cfg = small_cpu(total_steps=200, checkpoint_every=100, update_every=2, eval_every=150)
+def test_cpu_recipe_runs_with_demonstrations_and_resumes_as_if_never_stopped(tmp_path):
+    # One run checks both the recipe's phases and resumption: demonstrations, DAgger, SAC with
+    # demo batches and a memory (a small one: the planner's path hint is the costly part), an
+    # evaluation after the checkpoint the interrupted run resumes from.
+    cfg = small_cpu(total_steps=120, checkpoint_every=60, update_every=2, eval_every=90,
+                    memory_size=16, memory_cell=0.5, max_steps=30)  # fmt: skip
     whole = Trainer(cfg, tmp_path / "whole", recipe="cpu", progress_bar=False)
     whole.run()
+    assert whole.progress.demos_done and whole.demos.written > 2
+    assert whole.replay.written == 120 + whole.progress.episode  # one slot per obs
+    assert whole.agent.updates == 60  # update_every 2, learning_starts 0
+    assert whole.replay.memory.shape[1:] == (16, 16) and whole.replay.memory.any()
+    batch = whole.sample()
+    assert batch.demo.sum() == 2 and batch.depth.shape == (8, 5, 42, 42)  # 25% of 8 from demos
+    assert batch.memory.shape == (8, 16, 16) and batch.prev_action.shape == (8, 5)
     first = Trainer(cfg, tmp_path / "split", recipe="cpu", progress_bar=False)
-    first.run(stop_at_step=100)  # "killed" after its first checkpoint
-    assert first.progress.step < 200
+    first.run(stop_at_step=60)  # "killed" after its first checkpoint
+    assert first.progress.step < 120
     resumed = train(cfg, tmp_path / "split", recipe="cpu", resume=True, progress_bar=False)
-    assert resumed.step == 200
+    assert resumed.step == 120
     a = load_checkpoint(tmp_path / "whole" / "checkpoint.pt")
     b = load_checkpoint(tmp_path / "split" / "checkpoint.pt")
     for name in ("critic", "critic_target", "actor", "curl"):
         for key, value in a["agent"][name].items():
             assert torch.equal(value, b["agent"][name][key]), (name, key)
-    for key, value in a["replay"]["arrays"].items():
+    for key, value in a["replay"]["arrays"].items():  # the memory maps among them
         np.testing.assert_array_equal(value, b["replay"]["arrays"][key])
     assert a["rng"] == b["rng"] and a["agent"]["updates"] == b["agent"]["updates"]
 
@@ -114,7 +115,7 @@ def test_interrupted_and_resumed_run_equals_an_uninterrupted_one(tmp_path):
 def test_resume_needs_a_checkpoint_and_the_same_recipe(tmp_path):
     with pytest.raises(FileNotFoundError, match="no checkpoint.pt"):
         train(small_cpu(), tmp_path / "none", resume=True, progress_bar=False)
-    train(small_paper(total_steps=160), tmp_path / "run", progress_bar=False)
+    train(small_paper(total_steps=160, max_steps=30), tmp_path / "run", progress_bar=False)
     with pytest.raises(ValueError, match="another recipe"):
         train(small_cpu(), tmp_path / "run", resume=True, progress_bar=False)
 
@@ -214,7 +215,7 @@ def test_cli_eval_json_and_errors(tmp_path):
 
 def test_dagger_rounds_label_the_students_steps_with_the_teacher(tmp_path):
     cfg = small_cpu(demo_episodes=1, dagger_rounds=1, dagger_episodes=1, dagger_beta=0.5,
-                    bc_pretrain_updates=3)  # fmt: skip
+                    bc_pretrain_updates=3, max_steps=30)  # fmt: skip
     trainer = Trainer(cfg, tmp_path, recipe="cpu", progress_bar=False)
     env = make_env(cfg, seed=0)
     trainer.collect_demos(env)
