@@ -131,7 +131,9 @@ class Trainer:
         import torch
 
         state = load_checkpoint(self.out / CHECKPOINT, map_location=self.agent.device)
-        saved = {k: v for k, v in state["config"].items() if k != "total_steps"}
+        # through from_dict: a field added since the run began takes its default
+        saved = {k: v for k, v in Config.from_dict(state["config"]).to_dict().items()
+                 if k != "total_steps"}  # fmt: skip
         if saved != {k: v for k, v in self.cfg.to_dict().items() if k != "total_steps"}:
             raise ValueError(
                 f"{self.out / CHECKPOINT} was trained with another recipe; resume with the same "

@@ -115,7 +115,12 @@ def test_cpu_recipe_runs_with_demonstrations_and_resumes_as_if_never_stopped(tmp
 def test_resume_needs_a_checkpoint_and_the_same_recipe(tmp_path):
     with pytest.raises(FileNotFoundError, match="no checkpoint.pt"):
         train(small_cpu(), tmp_path / "none", resume=True, progress_bar=False)
-    train(small_paper(total_steps=160, max_steps=30), tmp_path / "run", progress_bar=False)
+    train(small_paper(total_steps=160), tmp_path / "run", progress_bar=False)
+    saved = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    del saved["config"]["max_steps"]  # a run begun before the recipe had this field
+    torch.save(saved, tmp_path / "run" / "checkpoint.pt")
+    resumed = train(small_paper(total_steps=160), tmp_path / "run", resume=True, progress_bar=False)
+    assert resumed.step == 160  # the missing field took its default: the same recipe
     with pytest.raises(ValueError, match="another recipe"):
         train(small_cpu(), tmp_path / "run", resume=True, progress_bar=False)
 
