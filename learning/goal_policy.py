@@ -60,6 +60,11 @@ class GoalNetConfig:
     """The look cell is chosen within this many metres (the camera sees 0.1-6 m)."""
     executor: dict | None = None
     """ExecutorConfig overrides (``lateral`` False for a body that cannot side-step)."""
+    go_keep: float = 1.5
+    """Acting (deterministically), the last go cell stays the choice while the network scores
+    it within this many logits of its best (0: its argmax at every step). Without it two cells
+    of about equal score trade places from step to step and the body turns back and forth
+    between them. Training's own choices take the argmax."""
 
     def to_dict(self) -> dict:
         out = asdict(self)
@@ -247,6 +252,8 @@ class GoalMapPolicy:
         self.last_odometry: np.ndarray | None = None
         self.zeroed: frozenset[str] = frozenset()
         self.last_choice: dict | None = None  # the last step's cells and value (viewer, tests)
+        self.goal_logits: np.ndarray | None = None  # the last choice's go scores
+        self.kept_goal: np.ndarray | None = None  # map-frame xy of the last go cell acted on
 
     input_names = INPUTS
     image_size = 84
@@ -257,6 +264,8 @@ class GoalMapPolicy:
         self.last_action = np.zeros(5, np.float32)
         self.last_odometry = None
         self.last_choice = None
+        self.goal_logits = None
+        self.kept_goal = None
 
     def fork(self) -> GoalMapPolicy:
         """A copy sharing the weights, with its own copy of the map (the replanner imagines)."""
@@ -294,12 +303,27 @@ class GoalMapPolicy:
             g, k = int(np.argmax(goal)), int(np.argmax(gaze))
         else:
             g, k = (int(self.rng.choice(v.size, p=softmax(v))) for v in (goal, gaze))
+        self.goal_logits = goal
         self.last_choice = {"goal": g, "gaze": k, "value": float(value[0])}
         return g, k
+
+    def keep_goal(self, state: np.ndarray, goal_cell: int) -> int:
+        """``goal_cell``, or the last go cell acted on (seen from map-frame ``state`` now) while
+        the last ``choose`` scored it within ``go_keep`` logits of ``goal_cell``."""
+        if self.config.go_keep > 0 and self.kept_goal is not None and self.goal_logits is not None:
+            kept = cell_index(self.config, *self.smap.body_frame(state, self.kept_goal))
+            if self.goal_logits[kept] >= self.goal_logits[goal_cell] - self.config.go_keep:
+                goal_cell = kept
+        self.kept_goal = cell_point(self.config, state, goal_cell)
+        if self.last_choice is not None:
+            self.last_choice["goal"] = goal_cell
+        return goal_cell
 
     def act(self, obs: dict, deterministic: bool = True, info: dict | None = None) -> np.ndarray:
         state, inputs = self.observe(obs, info)
         goal_cell, gaze_cell = self.choose(inputs, deterministic)
+        if deterministic:
+            goal_cell = self.keep_goal(state, goal_cell)
         return self.execute(state, goal_cell, gaze_cell)
 
     def execute(self, state: np.ndarray, goal_cell: int, gaze_cell: int,

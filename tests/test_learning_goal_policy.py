@@ -1,6 +1,7 @@
 """The learned searcher (learning/goal_policy.py, goal_train.py): what it sees, its labels, its
 recipe end to end (train, resume, load, evaluate) and its bad-input errors."""
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -18,6 +19,7 @@ from egoseek.learning.goal_policy import (
     GoalNetConfig,
     build_net,
     cell_centres,
+    cell_index,
     cell_point,
 )
 from egoseek.learning.goal_train import (
@@ -45,6 +47,25 @@ def untrained(seed: int = 0) -> GoalMapPolicy:
     recipe = SearchRecipe()
     return GoalMapPolicy(policy_payload(build_net(recipe.net), recipe, rounds=0, seed=seed,
                                         wall_s=0.0))  # fmt: skip
+
+
+def test_acting_keeps_the_last_go_cell_until_another_scores_go_keep_logits_more():
+    policy = untrained()
+    cfg = policy.config
+    near, far = cell_index(cfg, 1.2, 0.0), cell_index(cfg, 0.0, 3.0)  # ahead, and to the left
+    here = np.array([0.0, 0.0, 0.0, 1.65, 0.0, 0.0])
+    policy.goal_logits = np.zeros(cfg.out_size**2)
+    assert policy.keep_goal(here, near) == near  # nothing kept yet: the network's choice
+    turned = np.array([0.0, 0.0, math.pi / 2, 1.65, 0.0, 0.0])  # the body turned left
+    kept = cell_index(cfg, *policy.smap.body_frame(turned, cell_point(cfg, here, near)))
+    assert kept != near  # the same map point, now to the body's right
+    policy.goal_logits[far] = cfg.go_keep - 0.5
+    assert policy.keep_goal(turned, far) == kept  # better, but not by go_keep: kept
+    policy.goal_logits[far] = cfg.go_keep + 0.5
+    assert policy.keep_goal(turned, far) == far  # better by more: the new choice, kept from now
+    assert policy.keep_goal(turned, near) == far
+    policy.config = dataclasses.replace(cfg, go_keep=0.0)
+    assert policy.keep_goal(turned, near) == near  # go_keep 0: the argmax every step
 
 
 def test_teacher_labels_are_the_target_cell_in_the_body_frame():
@@ -183,7 +204,7 @@ def test_files_that_are_not_its_policy_fail_with_one_line(tmp_path):
         train_search(SMOKE, tmp_path, resume=True, progress_bar=False)
 
 
-def test_egoseek_train_recipe_search_from_the_command_line(tmp_path):
+def test_egoseek_train_recipe_search_from_the_command_line(tmp_path, capsys):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "egoseek", "train", "--recipe", "search", "--out", str(out),
            "--rounds", "1", "--episodes-per-round", "1", "--updates-per-round", "2",
@@ -194,13 +215,17 @@ def test_egoseek_train_recipe_search_from_the_command_line(tmp_path):
     report = json.loads(done.stdout.strip().splitlines()[-1])
     assert report["round"] == 1 and (out / "policy.pt").is_file() and (out / "tb").is_dir()
     assert (out / "policy-imitation.pt").is_file()
-    bad = subprocess.run(cmd[:-2] + ["--steps", "5"], capture_output=True, text=True, timeout=60)
-    assert bad.returncode == 2 and "--recipe search takes --rounds" in bad.stderr
-    bad = subprocess.run(cmd + ["--homes", "0"], capture_output=True, text=True, timeout=60)
-    assert bad.returncode == 2 and "--homes must be positive" in bad.stderr
-    other = [a if a != "search" else "cpu" for a in cmd] + ["--teacher", "exit"]
-    bad = subprocess.run(other, capture_output=True, text=True, timeout=60)
-    assert bad.returncode == 2 and "--teacher: only --recipe search takes these" in bad.stderr
+    # the refusals, in-process (the same main() the console script runs; nothing is trained)
+    from egoseek.cli import main
+
+    args = cmd[3:]
+    other = [a if a != "search" else "cpu" for a in args] + ["--teacher", "exit"]
+    for argv, message in ((args[:-2] + ["--steps", "5"], "--recipe search takes --rounds"),
+                          (args + ["--homes", "0"], "--homes must be positive"),
+                          (other, "--teacher: only --recipe search takes these")):  # fmt: skip
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_the_shipped_searcher_loads_and_searches_from_its_body_sense():
