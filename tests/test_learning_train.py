@@ -199,7 +199,7 @@ def run_cli(*args):
                           timeout=120)  # fmt: skip
 
 
-def test_cli_eval_json_and_errors(tmp_path):
+def test_cli_eval_json_and_errors(tmp_path, capsys):
     done = run_cli("eval", "--policy", "random", "--episodes", "2", "--homes", "1", "--json",
                    "--no-progress")  # fmt: skip
     assert done.returncode == 0, done.stderr
@@ -212,10 +212,13 @@ def test_cli_eval_json_and_errors(tmp_path):
         "episodes",
     }
     assert summary["episodes"] == 2
-    bad = run_cli("eval", "--policy", str(tmp_path / "nope.pt"), "--json")
-    assert bad.returncode == 2 and "unknown policy" in bad.stderr and "Traceback" not in bad.stderr
-    bad = run_cli("train", "--recipe", "cpu", "--out", str(tmp_path / "r"), "--steps", "-1")
-    assert bad.returncode == 2 and "--steps must be 0 or more" in bad.stderr
+    from egoseek.cli import main  # the refusals in-process: the console script's own main()
+
+    assert main(["eval", "--policy", str(tmp_path / "nope.pt"), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown policy" in err and "Traceback" not in err
+    assert main(["train", "--recipe", "cpu", "--out", str(tmp_path / "r"), "--steps", "-1"]) == 2
+    assert "--steps must be 0 or more" in capsys.readouterr().err
 
 
 def test_dagger_rounds_label_the_students_steps_with_the_teacher(tmp_path):
