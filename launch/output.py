@@ -11,7 +11,7 @@ import os
 from typing import TYPE_CHECKING, TextIO
 
 if TYPE_CHECKING:
-    from .supervisor import Child
+    from .child import Child
 
 # bright cyan, green, yellow, blue, magenta, then the normal ones; red is kept for failures
 PALETTE = ("96", "92", "93", "94", "95", "36", "32", "33", "34", "35")

@@ -19,10 +19,9 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable
 from typing import BinaryIO, TextIO
 
-from .fields import Respawn
+from .child import Child, ProcessSpec
 from .output import Printer
 from .processes import Guardian, child_preexec, group_members, live_groups, signal_group
 
@@ -30,46 +29,6 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 ESCALATION = (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
 POLL_S = 0.25  # the longest the loop sleeps without a wake-up
 MAX_LINE = 65536  # bytes of output without a newline before they are printed anyway
-
-
-@dataclasses.dataclass
-class ProcessSpec:
-    """What the supervisor needs to run one process."""
-
-    name: str
-    argv: list[str]
-    env: dict[str, str] | None = None
-    respawn: Respawn | None = None
-    required: bool = False
-    ready: Callable[[], bool] | None = None  # wait for this after starting (the hub's sockets)
-    ready_timeout: float = 5.0
-
-
-@dataclasses.dataclass
-class Child:
-    """A process and its history: runs, crashes in a row, how it last ended."""
-
-    spec: ProcessSpec
-    popen: subprocess.Popen | None = None
-    started_at: float = 0.0
-    starts: int = 0
-    crashes_in_a_row: int = 0
-    crashes: int = 0  # over the whole run
-    restart_at: float | None = None
-    stopping: bool = False  # we signalled it: its exit is not a crash
-    stop_signal: int = 0  # the strongest signal we sent
-    returncode: int | None = None
-    outcome: str = "not started"
-    failed: bool = False  # crashed and stayed down
-    fd: int = -1  # the read end of its output pipe
-
-    @property
-    def running(self) -> bool:
-        return self.popen is not None and self.returncode is None
-
-    @property
-    def pgid(self) -> int:
-        return self.popen.pid
 
 
 @dataclasses.dataclass

@@ -93,7 +93,9 @@ def _plan(cls: type) -> _FieldPlan:
         (name, spec, np.dtype(spec.dtype).str) for name, spec in cls.ARRAY_FIELDS.items()
     )
     checks = tuple(
-        (name, checker(hints.get(name, Any), Message)) for name, is_array in fields if not is_array
+        (name, checker(hints.get(name, Any), Message, _build_nested))
+        for name, is_array in fields
+        if not is_array
     )
     direct = not nested and not hasattr(cls, "__post_init__")
     return _FieldPlan(fields, names, nested, direct, arrays, checks)
@@ -171,6 +173,11 @@ def check_fields(cls: type, fields: dict) -> dict:
         raise ValueError(f"unknown field(s) {sorted(map(str, unknown))[:5]}")
     _check_values(plan, fields)
     return fields
+
+
+def _build_nested(cls: type, fields: dict) -> Message:
+    """A nested message field from its map, every field checked (validate.checker calls this)."""
+    return cls.from_dict(check_fields(cls, fields))
 
 
 def _check_values(plan: _FieldPlan, fields: dict) -> None:

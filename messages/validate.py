@@ -80,24 +80,30 @@ def _fail(text: str) -> Any:
     raise ValueError(text)
 
 
-def checker(hint: Any, message_base: type) -> Check:
+Build = Callable[[type, dict], Any]  # a nested message from its checked-and-built field map
+
+
+def checker(hint: Any, message_base: type, build: Build) -> Check:
     """A check for one field's type hint (``float``, ``list[str]``, ``dict[str, int]``, a
-    message class, a union); unknown hints accept anything, as the codec always did."""
+    message class, a union); unknown hints accept anything, as the codec always did.
+
+    A nested message is made by ``build`` (the codec's), passed in rather than imported so that
+    this module stays below the codec that uses it."""
     if hint in _SIMPLE:
         return _SIMPLE[hint]
     if isinstance(hint, type) and issubclass(hint, message_base):
-        return lambda value: _nested(hint, value)
+        return lambda value: _nested(hint, value, build)
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     if origin in (list, tuple):
         items = [a for a in args if a is not Ellipsis]
-        item = checker(items[0], message_base) if items else _anything
+        item = checker(items[0], message_base, build) if items else _anything
         return lambda value: _sequence(value, item)
     if origin is dict:
-        key = checker(args[0], message_base) if args else _anything
-        val = checker(args[1], message_base) if len(args) > 1 else _anything
+        key = checker(args[0], message_base, build) if args else _anything
+        val = checker(args[1], message_base, build) if len(args) > 1 else _anything
         return lambda value: _mapping(value, key, val)
     if origin in (typing.Union, types.UnionType):
-        options = [checker(a, message_base) for a in args]
+        options = [checker(a, message_base, build) for a in args]
         return lambda value: _union(value, options, hint)
     return _anything
 
@@ -135,14 +141,12 @@ def _union(value: Any, options: list[Check], hint: Any) -> Any:
     raise ValueError(f"must be {hint}, got {describe(value)}")
 
 
-def _nested(cls: type, value: Any) -> Any:
+def _nested(cls: type, value: Any, build: Build) -> Any:
     if isinstance(value, cls):
         return value
     if not isinstance(value, dict):
         raise ValueError(f"must be a {cls.TYPE} map, got {describe(value)}")
-    from .codec import check_fields
-
-    return cls.from_dict(check_fields(cls, value))
+    return build(cls, value)
 
 
 def text(value: Any, field: str, limit: int, default: str | None = None) -> str:

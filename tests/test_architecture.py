@@ -40,11 +40,6 @@ ALLOWED: dict[str, set[str]] = {
 APP_NAMES = {"cli", "bench", "demo", "__main__"}
 APP_MODULES = {"egoseek.sim_cli", "egoseek.scene_cli"}
 BASE_MODULES = {"egoseek", "egoseek.lazy"}
-# Import circles between files that are known and not yet taken apart (docs/architecture.md).
-KNOWN_CYCLES = [
-    {"egoseek.launch.output", "egoseek.launch.supervisor"},
-    {"egoseek.messages.codec", "egoseek.messages.validate"},
-]
 
 
 def package_dirs() -> dict[str, Path]:
@@ -165,5 +160,5 @@ def test_cycles_finds_a_circle():
 
 
 def test_no_import_circles_between_files(graph):
-    new = [sorted(c) for c in cycles(graph) if c not in KNOWN_CYCLES]
-    assert not new, f"import circles: {new}"
+    found = [sorted(c) for c in cycles(graph)]
+    assert not found, f"import circles: {found}"
