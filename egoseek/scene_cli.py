@@ -12,6 +12,8 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from egoseek.sim.dimensions import SCENE_RADIUS
+
 if TYPE_CHECKING:
     from egoseek.sim.scene import Scene
 
@@ -65,7 +67,12 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     )
     _source_args(show)
     show.add_argument("--out", default="home.png", help="PNG to write (default home.png)")
-    show.add_argument("--radius", type=float, default=0.27, help="body radius for the free floor")
+    show.add_argument(
+        "--radius",
+        type=float,
+        default=SCENE_RADIUS,
+        help="clearance radius (m) for the free floor: the body's plus its safety margin",
+    )
     show.add_argument("--dpi", type=int, default=110)
     show.set_defaults(func=_cmd_show)
 
@@ -87,7 +94,12 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     _source_args(info)
-    info.add_argument("--radius", type=float, default=0.27, help="body radius for the free area")
+    info.add_argument(
+        "--radius",
+        type=float,
+        default=SCENE_RADIUS,
+        help="clearance radius (m) for the free area: the body's plus its safety margin",
+    )
     info.add_argument("--json", action="store_true", help="print JSON")
     info.set_defaults(func=_cmd_info)
 
@@ -205,7 +217,7 @@ def bench_scene(seed: int = 3, points: int = 20000) -> dict:
     import shapely
     from shapely.ops import unary_union
 
-    from egoseek.sim.home import BODY_RADIUS, make_home
+    from egoseek.sim.home import make_home
     from egoseek.sim.mesh_scene import load_scene
 
     def median_ms(fn, repeat):
@@ -238,10 +250,10 @@ def bench_scene(seed: int = 3, points: int = 20000) -> dict:
     inside = shapely.contains_xy(unary_union(shapes), xy[:, 0], xy[:, 1])
     band = ~inside & (exact > 0.05) & shapely.contains_xy(fs.floor, xy[:, 0], xy[:, 1])
     err = fs.clearance(xy[band]) - exact[band]  # < 0: the grid is on the safe side
-    goals = fs.sample_free(rng, BODY_RADIUS, 10)
-    fs.geodesic_field(goals[0], BODY_RADIUS)  # builds the path graph once per radius
+    goals = fs.sample_free(rng, SCENE_RADIUS, 10)
+    fs.geodesic_field(goals[0], SCENE_RADIUS)  # builds the path graph once per radius
     field_ms = statistics.median(
-        median_ms(lambda g=g: fs.geodesic_field(g, BODY_RADIUS), 1) for g in goals[1:]
+        median_ms(lambda g=g: fs.geodesic_field(g, SCENE_RADIUS), 1) for g in goals[1:]
     )
     with tempfile.TemporaryDirectory() as tmp:
         glb = Path(tmp) / "home.glb"
@@ -265,7 +277,7 @@ def bench_scene(seed: int = 3, points: int = 20000) -> dict:
 # ---------------------------------------------------------------------------- library functions
 
 
-def scene_info(scene: Scene, radius: float = 0.27) -> dict:
+def scene_info(scene: Scene, radius: float = SCENE_RADIUS) -> dict:
     """A JSON-ready summary: rooms, surfaces with areas, triangle count, free area."""
     from egoseek.sim.home import seed_split
 
@@ -329,7 +341,9 @@ def export_scene(scene: Scene, out: str | Path, sidecar: bool = True) -> list[Pa
     return written
 
 
-def draw_top_view(scene: Scene, out: str | Path, radius: float = 0.27, dpi: int = 110) -> None:
+def draw_top_view(
+    scene: Scene, out: str | Path, radius: float = SCENE_RADIUS, dpi: int = 110
+) -> None:
     """A labelled top view: rooms, obstacle footprints, free floor, surfaces, scale bar, legend."""
     import matplotlib
 

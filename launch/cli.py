@@ -34,7 +34,7 @@ a launch file:
   nodes:
     - name: camera
       node: example_camera           # runs python -m egoseek.nodes.example_camera
-      params: {rate: $(arg rate)}    # checked against the module's PARAMS
+      params: {rate: $(arg rate)}    # checked against the module's Params
       remap: {camera/depth: cam/depth}
       respawn: {delay: 0.5, max_delay: 10, max_retries: 5}   # or respawn: true
     - name: listener

@@ -2,7 +2,7 @@
 
 :func:`load_launch` reads a launch file (and the files it includes), binds its arguments,
 applies substitutions and conditions, and checks every node against its module's declared
-``PARAMS`` -- all before any process starts. Any mistake raises one :class:`LaunchError` that
+``Params`` (runtime/node_params.py: names, types, ranges) -- all before any process starts. Any mistake raises one :class:`LaunchError` that
 names the file, the line and the fix.
 """
 
@@ -15,6 +15,8 @@ import re
 import sys
 from pathlib import Path
 from typing import Any
+
+from egoseek.runtime.node_params import param_defaults, param_ranges
 
 from .arguments import (
     Argument,
@@ -288,7 +290,8 @@ class _Reader:
     def _program(
         self, spec: NodeSpec, source: Source, path: tuple, label: str, entry: dict
     ) -> dict | None:
-        """Fill in what the node runs (``node:`` or ``command:``); returns the module's PARAMS."""
+        """Fill in what the node runs (``node:`` or ``command:``); returns the module's declared
+        parameters' defaults."""
         if ("node" in entry) == ("command" in entry):
             raise source.error(
                 path,
@@ -303,29 +306,29 @@ class _Reader:
         return declared
 
     @staticmethod
-    def _ranges(
-        source: Source, path: tuple, label: str, loaded: Any, declared: dict | None
-    ) -> dict:
-        """The module's ``RANGES`` (launch/ranges.py), checked: a bad one is its author's bug."""
-        ranges = getattr(loaded, "RANGES", None) or {}
+    def _declared(
+        source: Source, path: tuple, label: str, loaded: Any
+    ) -> tuple[dict | None, dict[str, Range]]:
+        """The module's ``Params`` dataclass (runtime/node_params.py) as ``({name: default},
+        {name: range})``; ``(None, {})`` without one. A bad declaration is its author's bug."""
+        declared = getattr(loaded, "Params", None)
+        if declared is None:
+            return None, {}
         try:
-            if not isinstance(ranges, dict):
-                raise ValueError("RANGES must be a dict of parameter name -> interval")
-            unknown = set(ranges) - set(declared or {})
-            if unknown:
-                raise ValueError(f"RANGES names parameters PARAMS lacks: {sorted(unknown)}")
-            return {name: parse_range(text) for name, text in ranges.items()}
-        except ValueError as exc:
+            ranges = param_ranges(declared)
+            return param_defaults(declared), {n: parse_range(t) for n, t in ranges.items()}
+        except (TypeError, ValueError) as exc:
             raise source.error(
                 path,
-                f"{label}: {loaded.__name__}: {exc}",
-                'write e.g. `RANGES = {"rate": "[0, inf)"}`',
+                f"{label}: {loaded.__name__}.Params: {exc}",
+                'declare e.g. `rate: float = param(30.0, "frames per second", "(0, inf)")`',
             ) from None
 
     def _module(
         self, source: Source, path: tuple, label: str, module: Any
     ) -> tuple[str, dict | None]:
-        """Check that egoseek.nodes.<module> exists and has main(); return it and its PARAMS."""
+        """Check that egoseek.nodes.<module> exists and has main(); return it and its declared
+        parameters' defaults."""
         available = node_modules()
         if not isinstance(module, str) or module not in available:
             raise source.error(
@@ -347,13 +350,5 @@ class _Reader:
                 raise source.error(
                     path, f"{label}: {full} has no main() function", "add `def main() -> None:`"
                 )
-            declared = getattr(loaded, "PARAMS", None)
-            if declared is not None and not isinstance(declared, dict):
-                raise source.error(
-                    path,
-                    f"{label}: {full}.PARAMS must be a dict of name -> default",
-                    'write e.g. `PARAMS = {"rate": 30.0}` at the top of the module',
-                )
-            self.modules[full] = declared
-            self.ranges[full] = self._ranges(source, path, label, loaded, declared)
+            self.modules[full], self.ranges[full] = self._declared(source, path, label, loaded)
         return full, self.modules[full]

@@ -1,5 +1,5 @@
-"""Parameter ranges a node module declares (``RANGES = {"rate": "[0, inf)"}``), in interval
-notation: ``[`` ``]`` include the bound, ``(`` ``)`` leave it out, ``inf`` is no bound.
+"""Parameter ranges a node module declares (``param(0.0, "...", "[0, inf)")`` in its ``Params``,
+runtime/node_params.py), in interval notation: ``[`` ``]`` include the bound, ``(`` ``)`` leave it out, ``inf`` is no bound.
 
 Ranges are per node parameter, not one rule for every ``rate``: the camera's ``rate: 0`` means
 "one frame per pose only" and the head's "the driver's rate", while a player's rate must be

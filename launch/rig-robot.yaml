@@ -22,7 +22,7 @@ arguments:
   - {name: scene_path, default: "", description: "a mesh file (.glb/.obj/.ply) instead of the generated home"}
   - {name: seed, default: 0, description: the first episode's seed (target placement and start)}
   - {name: placement, default: no-cabinets, choices: [no-cabinets, everywhere], description: where the target may be}
-  - {name: radius, default: 0.28, description: "body radius for collision-free starts and collision counting"}
+  - {name: body_radius, default: 0.28, description: "body radius (m) for collision-free starts and collision counting"}
   - {name: max_steps, default: 100, description: steps after which an episode times out}
   - {name: camera_rate, default: 0.0, description: "extra camera frames per second besides one per pose"}
 nodes:
@@ -43,7 +43,7 @@ nodes:
       scene_path: $(arg scene_path)
       seed: $(arg seed)
       placement: $(arg placement)
-      radius: $(arg radius)
+      body_radius: $(arg body_radius)
       rate: $(arg camera_rate)
       max_steps: $(arg max_steps)
   - name: motion

@@ -30,7 +30,7 @@ arguments:
   - {name: scene_seed, default: 0, description: procedural home seed}
   - {name: scene_path, default: "", description: "a mesh file (.glb/.obj/.ply) instead of the generated home"}
   - {name: seed, default: 0, description: the first episode's seed (target placement and start)}
-  - {name: radius, default: 0.28, description: "body radius for collision-free starts and collision counting; 0.28 fits every character (fetch's base)"}
+  - {name: body_radius, default: 0.28, description: "body radius (m) for collision-free starts and collision counting; 0.28 fits every character (fetch's base, the widest body_radius)"}
   - {name: placement, default: no-cabinets, choices: [no-cabinets, everywhere], description: where the target may be}
   - {name: camera_rate, default: 0.0, description: "extra camera frames per second besides one per pose (0: one per pose)"}
   - {name: record, default: "", description: "record every topic to this MCAP file (empty: no recording)"}
@@ -81,7 +81,7 @@ nodes:
       scene_path: $(arg scene_path)
       seed: $(arg seed)
       placement: $(arg placement)
-      radius: $(arg radius)
+      body_radius: $(arg body_radius)
       rate: $(arg camera_rate)
       max_steps: $(arg max_steps)
   - name: policy

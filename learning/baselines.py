@@ -18,10 +18,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from egoseek.sim.agent import BODY_RADIUS, wrap_angle
+from egoseek.sim.agent import wrap_angle
+from egoseek.sim.dimensions import BODY_RADIUS
 
 from .body import ACTION_DIM, MAX_STEP, PAN_LIMITS, TILT_LIMITS, sensed_state
 from .mapping import (
+    CORE_SHARE,
     GridConfig,
     OccupancyMap,
     depth_points,
@@ -94,7 +96,7 @@ class FrontierConfig:
     extent: float = 30.0
     """Side of the square map, centred on the start."""
     body_radius: float = BODY_RADIUS
-    """The agent's cylinder radius (sim.agent.AgentConfig.radius)."""
+    """The body's cylinder radius (m; the abstract agent's, ``sim.dimensions.BODY_RADIUS``)."""
     inflate: float = 0.1
     """Extra clearance kept from mapped obstacles when planning."""
     obstacle_z: tuple[float, float] = (0.05, 1.9)
@@ -125,7 +127,7 @@ class FrontierConfig:
     @property
     def grid(self) -> GridConfig:
         """The cells of the searcher's occupancy map."""
-        return GridConfig(self.cell, self.extent, self.obstacle_z, self.body_radius)
+        return GridConfig(self.cell, self.extent, self.obstacle_z)
 
 
 class FrontierPolicy:
@@ -228,7 +230,7 @@ class FrontierPolicy:
             self.map = OccupancyMap(self.cfg.grid, state[:2])
         camera, points, hit = self._camera_points(np.asarray(obs["depth"][0]), state)
         self.map.integrate(camera, points, hit)
-        self.map.clear_footprint(state[:2], 0.8 * self.cfg.body_radius)
+        self.map.clear_footprint(state[:2], CORE_SHARE * self.cfg.body_radius)
         self.steps += 1
         collisions = int(info.get("collisions", 0))
         if collisions > self.collisions:  # the last move was blocked: map what stopped it

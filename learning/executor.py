@@ -22,7 +22,14 @@ from scipy import ndimage
 from egoseek.sim.agent import wrap_angle
 
 from .body import MAX_STEP, PAN_LIMITS, TILT_LIMITS
-from .mapping import PLAN_CELL, OccupancyMap, grid_distances, nearest_reachable
+from .mapping import (
+    CAUTION_MARGIN,
+    CORE_SHARE,
+    PLAN_CELL,
+    OccupancyMap,
+    grid_distances,
+    nearest_reachable,
+)
 from .search_map import SearchMap
 
 WAY_MARGIN = 1.5
@@ -57,8 +64,8 @@ def way_path(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray) -> np.ndar
 
     The way is optimistic, as a person walking to a place not yet seen: unknown cells are
     passable (at twice the cost of seen floor) within ``WAY_MARGIN`` of the seen area and the goal;
-    cells nearer than ``0.8 * body_radius`` to a mapped obstacle are not, nearer than
-    ``body_radius + 0.1`` they cost five times as much. When the goal cell cannot be reached
+    cells nearer than ``CORE_SHARE * body_radius`` to a mapped obstacle are not, nearer than
+    ``body_radius + CAUTION_MARGIN`` they cost five times as much. When the goal cell cannot be reached
     (inside furniture, behind mapped walls) the way leads to the reachable cell nearest it."""
     fine = smap.fine
     grid = fine.grid()
@@ -74,8 +81,8 @@ def way_path(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray) -> np.ndar
     c1 = min(max(cols.max(), here[1], goal[1]) + pad, max(here[1], goal[1]) + reach) + 1
     crop = grid[r0:r1, c0:c1]
     clearance = ndimage.distance_transform_edt(crop != OccupancyMap.OBSTACLE) * PLAN_CELL
-    cost = np.where(clearance > 0.8 * smap.body_radius, 1.0, np.inf)
-    cost[clearance <= smap.body_radius + 0.1] *= 5.0
+    cost = np.where(clearance > CORE_SHARE * smap.body_radius, 1.0, np.inf)
+    cost[clearance <= smap.body_radius + CAUTION_MARGIN] *= 5.0
     cost[crop == OccupancyMap.UNKNOWN] *= 2.0
     start = (int(here[0]) - r0, int(here[1]) - c0)
     # The body stands where it stands: a map that puts obstacles at its side (a few cm of
@@ -94,7 +101,9 @@ def way_path(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray) -> np.ndar
     return np.array(path[::-1], int) + (r0, c0)
 
 
-def way_to(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray) -> tuple[float, float, float] | None:
+def way_to(
+    smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray
+) -> tuple[float, float, float] | None:
     """``(forward, left, length)``: the unit body-frame direction of the point ``lookahead`` ahead
     on ``way_path`` from map-frame ``state`` towards ``goal_xy``, and the way's length (m); None
     when nothing is seen yet."""

@@ -19,13 +19,23 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from egoseek.sim.agent import BODY_RADIUS
+from egoseek.sim.dimensions import BODY_RADIUS
 
 from .body import MAX_STEP
 
 PLAN_CELL = 0.1
 """Cell of the planning grid: fine enough for doorways and the body's clearance (0.3 m cells
 are not: their paths graze furniture)."""
+
+CORE_SHARE = 0.8
+"""The share of ``body_radius`` taken as the body's solid core: a mapped obstacle that near
+where the body stands is a mapping error (``OccupancyMap.clear_footprint``), and a planning cell
+that near a mapped obstacle is impassable. Less than the whole radius, since a mapped edge can
+be a few cm off the real one, and a body that touched an obstacle must still find a way off it."""
+
+CAUTION_MARGIN = 0.1
+"""Metres beyond ``body_radius`` within which a planning cell near a mapped obstacle is passable
+but dear (x5): paths keep off furniture when they can."""
 
 IMPLAUSIBLY_NEAR = 0.4
 """A sighting that puts the target this near (horizontally) is an occluder's edge under the
@@ -47,8 +57,6 @@ class GridConfig:
     """Side of the square map, centred on the start."""
     obstacle_z: tuple[float, float] = (0.05, 1.9)
     """Heights of a depth point that block the body (the simulator's footprint band)."""
-    body_radius: float = BODY_RADIUS
-    """The body's cylinder radius (sim.agent.AgentConfig.radius): the footprint kept clear."""
 
 
 def target_visible(obs: dict) -> bool:
@@ -217,13 +225,13 @@ def bumped(last_state: np.ndarray | None, state: np.ndarray,
 
 def shortest_path(grid: np.ndarray, visited: np.ndarray, start: tuple[int, int],
                   target: tuple[int, int] | None, cell: float, body_radius: float = BODY_RADIUS,
-                  margin: float = 0.1, reach: float = 0.45,
+                  margin: float = CAUTION_MARGIN, reach: float = 0.45,
                   previous: tuple[int, int] | None = None, keep: float = 1.0) -> np.ndarray:  # fmt: skip
     """Cells ``[N, 2]`` (row, col) from ``start`` to the goal over an ``OccupancyMap.grid()``
     with ``cell`` metres per cell; empty when there is no goal or no way there.
 
-    Cells nearer than ``0.8 * body_radius`` to a mapped obstacle are impassable, nearer than
-    ``body_radius + margin`` passable but dear (x5): a body pressed against an obstacle must
+    Cells nearer than ``CORE_SHARE * body_radius`` to a mapped obstacle are impassable, nearer
+    than ``body_radius + margin`` passable but dear (x5): a body pressed against an obstacle must
     still find a way off it. With a ``target`` the goal is the reachable cell nearest it (the
     path may cross unknown space inside the seen area's bounding box, at x3; a cell with
     ``body_radius + margin / 2`` of clearance if one is in reach), if that cell is within
@@ -240,7 +248,7 @@ def shortest_path(grid: np.ndarray, visited: np.ndarray, start: tuple[int, int],
     if rows.size == 0:
         return np.zeros((0, 2), int)
     clearance = ndimage.distance_transform_edt(grid != OccupancyMap.OBSTACLE) * cell
-    base = np.where(clearance > 0.8 * body_radius, 1.0, np.inf)
+    base = np.where(clearance > CORE_SHARE * body_radius, 1.0, np.inf)
     base[clearance <= body_radius + margin] *= 5.0
     base[start] = 1.0
     goal = None

@@ -24,9 +24,11 @@ import math
 
 import numpy as np
 
-from egoseek.sim.agent import BODY_RADIUS, wrap_angle
+from egoseek.sim.agent import wrap_angle
+from egoseek.sim.dimensions import BODY_RADIUS
 
 from .mapping import (
+    CORE_SHARE,
     PLAN_CELL,
     GridConfig,
     OccupancyMap,
@@ -56,10 +58,14 @@ tells it which way round is open (docs/learning.md, *Imitation with a planner*).
 PATH_LOOKAHEAD = 0.2
 """Metres along the path to the point whose direction ``PLANNER`` gives."""
 
+
 class EgoMemory:
     """A world grid of ``cell`` metres around the episode's start; ``observe`` returns the
     ``size x size`` egocentric view of it. ``body_radius``: the clearance the path hint keeps
-    (the abstract agent's 0.25 m; a policy driving a wider body sets its own)."""
+    (the abstract agent's, ``BODY_RADIUS``; a policy driving a wider body sets its own). The map's
+    own marks (the footprint cleared where the body stands, the obstacle a blocked move leaves)
+    keep the abstract agent's ``BODY_RADIUS`` whatever the body: the policy learnt its maps with
+    them."""
 
     def __init__(self, size: int = 48, cell: float = 0.2, extent: float = 30.0,
                  planner: bool = False, body_radius: float = BODY_RADIUS):  # fmt: skip
@@ -127,7 +133,7 @@ class EgoMemory:
             self._locate(depth, np.asarray(mask), state)
         blocked = self._blocked(state, last_action)
         for grid in self._grids():
-            grid.clear_footprint(state[:2], 0.8 * self.grid_cfg.body_radius)
+            grid.clear_footprint(state[:2], CORE_SHARE * BODY_RADIUS)
         self.last_state = state.copy()
         self.vector = self._vector(state, blocked)
         if self.planner:
@@ -148,7 +154,7 @@ class EgoMemory:
         direction = bumped(self.last_state, state, last_action)
         if direction is None:
             return False
-        ahead = state[:2] + direction * (self.grid_cfg.body_radius + 0.5 * self.cell)
+        ahead = state[:2] + direction * (BODY_RADIUS + 0.5 * self.cell)
         for grid in self._grids():
             grid.obstacle_hits[grid.cells(ahead)] += 1
         return True

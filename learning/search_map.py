@@ -21,10 +21,12 @@ import math
 
 import numpy as np
 
-from egoseek.sim.agent import BODY_RADIUS, wrap_angle
+from egoseek.sim.agent import wrap_angle
 from egoseek.sim.body_sense import relative_pose
+from egoseek.sim.dimensions import BODY_RADIUS
 
 from .mapping import (
+    CORE_SHARE,
     PLAN_CELL,
     GridConfig,
     OccupancyMap,
@@ -149,7 +151,7 @@ class SearchMap:
             self._locate(depth, np.asarray(mask), state)
         self.blocked = self._blocked(state, last_action)
         for grid in (self.coarse, self.fine):
-            grid.clear_footprint(state[:2], 0.8 * self.coarse_cfg.body_radius)
+            grid.clear_footprint(state[:2], CORE_SHARE * BODY_RADIUS)  # the map's own mark
         self.last_state = state.copy()
         return state
 

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from egoseek.sim.dimensions import BODY_RADIUS
+
 STEP_DT = 0.15  # seconds per abstract step (docs/contracts.md)
 RATE_HZ = 60.0  # internal frame rate of every generator
 FRAMES_PER_STEP = round(STEP_DT * RATE_HZ)  # 9
@@ -128,7 +130,7 @@ class MotionGenerator(ABC):
     name: str = ""
     joint_names: tuple[str, ...] = ()
     parents: np.ndarray = np.zeros(0, dtype=np.int32)  # parent index per joint, -1 for the root
-    footprint_radius: float = 0.25  # metres: the disc the body occupies on the floor
+    body_radius: float = BODY_RADIUS  # m: the disc the body occupies (each generator sets its own)
     camera_height: float = 1.5  # nominal camera height above the floor
     foot_names: tuple[str, ...] = ()  # joints that touch the floor, the order of chunk.contacts
     plan_margin: float = 0.0  # m: how far the body strays from a plan (plans keep it clear too)
@@ -159,7 +161,7 @@ class MotionGenerator(ABC):
         the others ignore it (they follow plans exactly, and plans are free)."""
 
 
-def plan_radius(generator: MotionGenerator, abstract_radius: float = 0.25) -> float:
+def plan_radius(generator: MotionGenerator, abstract_radius: float = BODY_RADIUS) -> float:
     """The clearance plans for ``generator`` keep from furniture: its footprint plus how far it
     strays from a plan (``plan_margin``), and never less than the abstract agent's radius."""
-    return max(abstract_radius, generator.footprint_radius + generator.plan_margin)
+    return max(abstract_radius, generator.body_radius + generator.plan_margin)

@@ -38,8 +38,8 @@ def inprocess_steps_per_s(
     _, info = env.reset(seed=seed)
     policy = load_policy(policy_name, seed=seed)
     policy.reset(info)
-    radius = plan_radius(gen, AgentConfig().radius)
-    agent = AbstractAgent(env.scene.free_space, AgentConfig(radius=radius))
+    radius = plan_radius(gen)
+    agent = AbstractAgent(env.scene.free_space, AgentConfig(body_radius=radius))
     replanner = Replanner(
         env.render_state, policy_callable(policy, body_radius=radius), abstract_step(agent), gen,
         ReplannerConfig(T=T, M=M), clearance=env.scene.free_space.clearance,
@@ -66,7 +66,7 @@ def pipeline(
     logs = Path(tempfile.mkdtemp(prefix="eg-bench-pipeline-"))
     scene = {"scene_seed": seed}
     nodes = {
-        "camera": {**scene, "seed": seed, "rate": 0.0, "radius": nominal(character)[0], "max_steps": 0},
+        "camera": {**scene, "seed": seed, "rate": 0.0, "body_radius": nominal(character)[0], "max_steps": 0},
         "policy": {"policy": policy_name, "stream": False, "seed": seed},
         "head": {"driver": "sim"},
         "motion": {"character": character, "rate": 1000.0},

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from egoseek.sim.agent import wrap_angle as wrap
+from egoseek.sim.dimensions import BODY_RADIUS
 
 from .base import FRAME_DT, FRAMES_PER_STEP, MotionChunk, MotionGenerator, PlanPath, check_plan
 
@@ -64,8 +65,9 @@ class BipedConfig:
     """Neck yaw range (rad, + = left)."""
     tilt_limits: tuple[float, float] = (-1.0, 0.9)
     """Neck pitch range (rad, + = up)."""
-    footprint_radius: float = 0.25
-    """The disc the body occupies on the floor (m): shoulders and swinging arms."""
+    body_radius: float = BODY_RADIUS
+    """The disc the body occupies on the floor (m): shoulders and swinging arms, the person the
+    abstract agent's cylinder stands for (``sim.dimensions.BODY_RADIUS``)."""
 
 
 JOINT_PARENTS = (
@@ -134,7 +136,7 @@ class BipedGenerator(MotionGenerator):
     def __init__(self, **config):
         c = self.config = BipedConfig(**config)
         h = c.height
-        self.footprint_radius = c.footprint_radius
+        self.body_radius = c.body_radius
         self.max_speed = c.max_speed
         self.hip_height = 0.530 * h
         self.thigh = (0.530 - 0.285) * h

@@ -82,7 +82,7 @@ def launch_arguments(
         "record": files.log, "overwrite": "true", "summary": files.summary,
         "episodes": episodes, "character": character, "policy": policy,
         "scene_seed": scene_seed, "seed": seed, "T": T, "M": M, "max_steps": max_steps,
-        "radius": nominal(character)[0],  # the character's footprint: starts and collisions
+        "body_radius": nominal(character)[0],  # the character's footprint: starts and collisions
         "viewer_fps": VIEWER_FPS,
     }  # fmt: skip
     if files.video is not None:

@@ -114,8 +114,8 @@ def run_episode(
     _, info = env.reset(seed=seed)
     policy.reset(info)
     base = env.agent_config or AgentConfig()
-    radius = plan_radius(generator, base.radius)  # plans free for the footprint (and its sway)
-    agent = AbstractAgent(env.scene.free_space, AgentConfig(**{**asdict(base), "radius": radius}))
+    radius = plan_radius(generator, base.body_radius)  # plans free for the footprint (and its sway)
+    agent = AbstractAgent(env.scene.free_space, replace(base, body_radius=radius))
     replanner = Replanner(
         env.render_state,
         policy_callable(policy, body_radius=radius),
@@ -171,8 +171,8 @@ def abstract_body(generator: MotionGenerator, base=None, limits=BODY_LIMITS):
         forward = min(forward, generator.max_speed * STEP_DT)
     if "sidesteps" in limits and not generator.holonomic:
         lateral = 0.0
-    radius = plan_radius(generator, base.radius) if "footprint" in limits else base.radius
-    return replace(base, radius=radius, max_step=(forward, lateral, *rest))
+    radius = plan_radius(generator, base.body_radius) if "footprint" in limits else base.body_radius
+    return replace(base, body_radius=radius, max_step=(forward, lateral, *rest))
 
 
 def run_abstract_episode(
@@ -180,7 +180,7 @@ def run_abstract_episode(
 ) -> FullBodyResult:
     """The policy on the abstract model alone, scored like the full-body episodes; a policy with
     a map plans for the model's radius (``abstract:footprint``)."""
-    radius = env.agent_config.radius
+    radius = env.agent_config.body_radius
     obs, info = env.reset(seed=seed)
     policy.reset(info)
     steps, done = 0, False

@@ -53,8 +53,9 @@ class FetchConfig:
     """``direct`` (plan steps applied as wheel commands, sideways dropped) or ``pursuit``."""
     lookahead_steps: float = 1.0
     """``pursuit`` aims at the plan's position this many steps ahead."""
-    footprint_radius: float = 0.28
-    """Radius of the round base (m)."""
+    body_radius: float = 0.28
+    """Radius of the round base (m): wider than the abstract agent's cylinder, so plans for
+    fetch keep this clearance (``motion.base.plan_radius``)."""
 
 
 # Kinematic skeleton for drawing, in the body frame at torso height 0 (x forward, y left, z up).
@@ -96,7 +97,7 @@ class FetchGenerator(MotionGenerator):
         self.config = FetchConfig(**config)
         if self.config.mode not in ("direct", "pursuit"):
             raise ValueError(f"fetch mode must be 'direct' or 'pursuit'; got {self.config.mode!r}")
-        self.footprint_radius = self.config.footprint_radius
+        self.body_radius = self.config.body_radius
         self.max_speed = self.config.max_speed
         self.camera_height = self.config.camera_height
         rest = _rest_positions()

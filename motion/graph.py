@@ -36,27 +36,27 @@ from egoseek.messages import (
 )
 
 from .base import MotionChunk, MotionGenerator, check_plan, plan_radius
-from .replanner import Replanner
+from .replanner import Replanner, ReplannerConfig
 
 
 def nominal(name: str) -> tuple[float, float, bool, float]:
-    """``(footprint radius, camera height, holonomic, plan margin)`` of a generator, without
+    """``(body radius, camera height, holonomic, plan margin)`` of a generator, without
     loading weights."""
     if name == "fetch":
         from .fetch import FetchConfig, FetchGenerator
 
         c = FetchConfig()
-        return c.footprint_radius, c.camera_height, FetchGenerator.holonomic, 0.0
+        return c.body_radius, c.camera_height, FetchGenerator.holonomic, 0.0
     if name == "biped":
         from .biped import BipedGenerator
 
         g = BipedGenerator()
-        return g.footprint_radius, g.camera_height, g.holonomic, g.plan_margin
+        return g.body_radius, g.camera_height, g.holonomic, g.plan_margin
     if name == "pfnn":
         from .pfnn import STANDING_CAMERA_HEIGHT, PFNNConfig, PFNNGenerator
 
         c = PFNNConfig()
-        return c.footprint_radius, STANDING_CAMERA_HEIGHT, PFNNGenerator.holonomic, c.sway
+        return c.body_radius, STANDING_CAMERA_HEIGHT, PFNNGenerator.holonomic, c.sway
     raise ValueError(f"unknown motion generator {name!r}")
 
 
@@ -69,7 +69,7 @@ class GeneratorClient(MotionGenerator):
 
     def __init__(self, name: str, call: Callable[[GenerateRequest], GenerateReply]):
         self.name = name
-        self.footprint_radius, self.camera_height, self.holonomic, self.plan_margin = nominal(name)
+        self.body_radius, self.camera_height, self.holonomic, self.plan_margin = nominal(name)
         self._call = call
         self._reset_at: np.ndarray | None = None
         self._root = np.zeros(4)
@@ -313,16 +313,25 @@ class PolicyClient:
         return lambda obs, state: self.act(obs, state, next(calls, "continue"))
 
 
-def build_replanner(node, p: dict) -> tuple[Replanner, Callable[[], tuple[int, np.ndarray]]]:
+def build_replanner(
+    node,
+    character: str,
+    scene: int | str,
+    config: ReplannerConfig,
+    sidesteps: str = "auto",
+    timeout: float = 5.0,
+) -> tuple[Replanner, Callable[[], tuple[int, np.ndarray]]]:
     """The replanner node's :class:`Replanner` on service clients of ``node``, and the
-    episode-reset call. ``p`` holds the node's PARAMS."""
+    episode-reset call. ``character``: the motion node's; ``scene``: the camera node's home seed
+    or mesh path (the abstract model collides with it); ``sidesteps``: whether plans may step
+    sideways, ``auto`` (if the character can), ``yes`` or ``no``; ``timeout``: seconds per
+    service call."""
     from egoseek.messages import Empty, RenderReply, RenderRequest
     from egoseek.sim import AbstractAgent, AgentConfig, load_scene, make_home
     from egoseek.sim.mask_features import mask_features
 
-    from .replanner import ReplannerConfig, abstract_step
+    from .replanner import abstract_step
 
-    timeout = float(p["timeout"])
     render_client = node.client("camera/render", RenderRequest, RenderReply)
     act_client = node.client("policy/act", ActRequest, ActReply)
     generate_client = node.client("motion/generate", GenerateRequest, GenerateReply)
@@ -333,10 +342,10 @@ def build_replanner(node, p: dict) -> tuple[Replanner, Callable[[], tuple[int, n
         return np.asarray(reply.depth), np.asarray(reply.mask)
 
     generator = GeneratorClient(
-        p["character"], lambda req: generate_client.call(req, timeout=max(timeout, 10.0))
+        character, lambda req: generate_client.call(req, timeout=max(timeout, 10.0))
     )
-    scene = load_scene(p["scene_path"]) if p["scene_path"] else make_home(int(p["scene_seed"]))
-    radius = plan_radius(generator, AgentConfig().radius)  # plans, path hints: fit it
+    world = load_scene(scene) if isinstance(scene, str) else make_home(int(scene))
+    radius = plan_radius(generator)  # plans, path hints: fit it
     policy = PolicyClient(lambda req: act_client.call(req, timeout=timeout), radius)
 
     def reset_episode() -> tuple[int, np.ndarray]:
@@ -344,19 +353,12 @@ def build_replanner(node, p: dict) -> tuple[Replanner, Callable[[], tuple[int, n
         policy.episode = int(pose.episode)
         return pose.episode, np.array([pose.x, pose.y, pose.yaw, pose.height, 0.0, 0.0])
 
-    agent = AbstractAgent(scene.free_space, AgentConfig(radius=radius))
-    sidesteps = {"auto": generator.holonomic, "yes": True, "no": False}.get(str(p["sidesteps"]))
-    if sidesteps is None:
-        raise ValueError(f"sidesteps must be auto, yes or no; got {p['sidesteps']!r}")
-    config = ReplannerConfig(
-        T=int(p["T"]),
-        M=int(p["M"]),
-        method=p["method"],
-        one_step_horizon=int(p["one_step_horizon"]),
-        stuck_cycles=int(p["stuck_cycles"]),
-    )
+    agent = AbstractAgent(world.free_space, AgentConfig(body_radius=radius))
+    sideways = {"auto": generator.holonomic, "yes": True, "no": False}.get(sidesteps)
+    if sideways is None:
+        raise ValueError(f"sidesteps must be auto, yes or no; got {sidesteps!r}")
     replanner = Replanner(
-        render, policy, abstract_step(agent, sidesteps), generator, config,
-        clearance=scene.free_space.clearance, features=mask_features, imagination=policy.imagination,
+        render, policy, abstract_step(agent, sideways), generator, config,
+        clearance=world.free_space.clearance, features=mask_features, imagination=policy.imagination,
     )  # fmt: skip
     return replanner, reset_episode

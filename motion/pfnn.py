@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from egoseek.sim.agent import wrap_angle as wrap
+from egoseek.sim.dimensions import BODY_RADIUS
 
 from .base import FRAME_DT, FRAMES_PER_STEP, MotionChunk, MotionGenerator, PlanPath, check_plan
 from .footlock import FootLock
@@ -113,14 +114,15 @@ class PFNNConfig:
     """Frames run standing still after ``reset`` so the pose settles."""
     pan_limits: tuple[float, float] = (-1.4, 1.4)
     tilt_limits: tuple[float, float] = (-1.0, 0.9)
-    footprint_radius: float = 0.25
-    """The disc the body occupies on the floor (m): shoulders and swinging arms."""
+    body_radius: float = BODY_RADIUS
+    """The disc the body occupies on the floor (m): shoulders and swinging arms, the person the
+    abstract agent's cylinder stands for (``sim.dimensions.BODY_RADIUS``)."""
     push_speed: float = 0.2
     """With the scene's clearance (``keep_free``), a root whose footprint overlaps furniture
     stops moving into it and is pushed out at up to this speed (m/s)."""
     sway: float = 0.05
     """How far the root strays from the plan within a chunk (m), measured (``egoseek bench
-    motion``, ``measures.plan_sway``): plans for PFNN keep ``footprint_radius + sway`` clear."""
+    motion``, ``measures.plan_sway``): plans for PFNN keep ``body_radius + sway`` clear."""
     eye_above_head_joint: float = 0.08
     """The camera (eyes) sits this far above PFNN's Head joint (m)."""
 
@@ -177,7 +179,7 @@ class PFNNGenerator(MotionGenerator):
         self.config = PFNNConfig(**config)
         self.net = load_weights(weights_dir)
         self.parents = self.net.parents
-        self.footprint_radius = self.config.footprint_radius
+        self.body_radius = self.config.body_radius
         self.plan_margin = self.config.sway
         self.scale_pos = _scale(self.config.bias_pos)[:, None]
         self.scale_dir = _scale(self.config.bias_dir)
@@ -381,7 +383,7 @@ class PFNNGenerator(MotionGenerator):
         h = 0.5 * PROBE
         probe = root + np.array([[0, 0], [h, 0], [-h, 0], [0, h], [0, -h]])
         d = self.clearance(probe)
-        depth = self.footprint_radius - d[0]
+        depth = self.body_radius - d[0]
         if depth <= 0:
             return
         grad = np.array([d[1] - d[2], d[3] - d[4]])

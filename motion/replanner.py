@@ -281,7 +281,7 @@ class Replanner:
         as a body larger than the abstract one can be, does not freeze the character.)"""
         if self.clearance is None:
             return chunk, False, False
-        radius = self.generator.footprint_radius + self.config.footprint_margin
+        radius = self.generator.body_radius + self.config.footprint_margin
         roots = chunk.roots if chunk.frames_roots is None else chunk.frames_roots
         per_step = len(roots) // len(chunk)
         clearance = self.clearance(np.vstack([self.state[:2], roots[:, :2]]))

@@ -3,10 +3,11 @@
 A launch file names a node by its module (``node: camera``). Each module follows one shape, so
 that the launcher can check a launch file before starting anything (docs/launch.md):
 
-- ``PARAMS = {"rate": 30.0, ...}`` at module level: every parameter the node reads, with its
-  default; the default's type is the type a launch file must give;
-- ``RANGES = {"rate": "[0, inf)", ...}`` (optional): the interval each numeric parameter must lie
-  in (launch/ranges.py), so that a bad value stops the launch before anything starts;
+- ``@dataclass(frozen=True) class Params`` at module level: every parameter the node reads, each
+  a field ``name: type = param(default, "what it does", "[0, inf)")`` with its type, default,
+  one line of doc and, for a number, its range (runtime/node_params.py). The launcher checks a
+  launch file against it before anything starts, ``node.params(Params)`` reads the values in
+  ``main()``, and ``egoseek node params NAME`` prints it;
 - heavy imports (torch, trimesh, the runtime) inside ``main()``, so importing the module is cheap;
 - ``def main() -> None`` and ``if __name__ == "__main__": main()``.
 

@@ -10,26 +10,33 @@ first call claims the episode prepared from ``seed`` at start-up) and
 :class:`egoseek.sim.camera_sim.CameraSim`; a bad message is logged and dropped.
 """
 
-PARAMS = {
-    "scene_seed": 0,  # procedural home seed (used when scene_path is "")
-    "scene_path": "",  # a mesh file (.glb/.obj/.ply) instead of a generated home
-    "target": "mustard_bottle",  # YCB target name
-    "placement": "no-cabinets",  # no-cabinets | everywhere
-    "seed": 0,  # the first episode's seed (target placement and start)
-    "rate": 10.0,  # Hz of camera/depth besides one frame per body pose; 0 = poses only
-    "publish_on_pose": True,  # render and publish a frame for every body pose
-    "image_size": 84,
-    "max_steps": 100,  # the episode times out after this many steps (0 = never)
-    "success_distance": 0.5,  # m
-    "radius": 0.25,  # body radius (m): collision counting and collision-free starts
-}
-RANGES = {  # launch/ranges.py: checked by the launcher before anything starts
-    "rate": "[0, inf)",  # 0: frames for body poses only
-    "image_size": "[8, 1024]",
-    "max_steps": "[0, inf)",
-    "success_distance": "(0, inf)",
-    "radius": "(0, inf)",
-}
+from dataclasses import dataclass
+
+from egoseek.runtime.node_params import param
+from egoseek.sim.dimensions import BODY_RADIUS
+
+
+@dataclass(frozen=True)
+class Params:
+    """The camera node's scene, target, episode and frame rate."""
+
+    scene_seed: int = param(0, "procedural home seed (used when scene_path is empty)")
+    scene_path: str = param("", "a mesh file (.glb/.obj/.ply) instead of a generated home")
+    target: str = param("mustard_bottle", "YCB target name")
+    placement: str = param("no-cabinets", "where the target may be: no-cabinets | everywhere")
+    seed: int = param(0, "the first episode's seed (target placement and start)")
+    rate: float = param(
+        10.0, "Hz of camera/depth besides one frame per body pose (0: poses only)", "[0, inf)"
+    )
+    publish_on_pose: bool = param(True, "render and publish a frame for every body pose")
+    image_size: int = param(84, "side of the rendered square image (pixels)", "[8, 1024]")
+    max_steps: int = param(100, "steps after which an episode times out (0: never)", "[0, inf)")
+    success_distance: float = param(0.5, "success radius, body axis to target (m)", "(0, inf)")
+    body_radius: float = param(
+        BODY_RADIUS,
+        "the body's radius for collision counting and collision-free starts (m)",
+        "(0, inf)",
+    )
 
 
 def main() -> None:
@@ -46,17 +53,17 @@ def main() -> None:
     from egoseek.sim.camera_sim import CameraSim
 
     node = Node("camera")
-    p = {name: node.param(name, default) for name, default in PARAMS.items()}
+    p = node.params(Params)
     try:
         sim = CameraSim(
-            scene=p["scene_path"] or p["scene_seed"],
-            target=p["target"],
-            placement=p["placement"],
-            image_size=p["image_size"],
-            max_steps=p["max_steps"],
-            success_distance=p["success_distance"],
-            seed=p["seed"],
-            radius=p["radius"],
+            scene=p.scene_path or p.scene_seed,
+            target=p.target,
+            placement=p.placement,
+            image_size=p.image_size,
+            max_steps=p.max_steps,
+            success_distance=p.success_distance,
+            seed=p.seed,
+            body_radius=p.body_radius,
         )
     except (ValueError, TypeError, FileNotFoundError, ImportError) as exc:
         node.log.error("cannot set up the scene: %s", exc)
@@ -87,7 +94,7 @@ def main() -> None:
         except ValueError as exc:
             node.log.warning("dropped body/pose: %s", exc)
             return
-        if current and p["publish_on_pose"]:
+        if current and p.publish_on_pose:
             publish_frame()
 
     def on_head(msg: HeadState) -> None:
@@ -111,12 +118,12 @@ def main() -> None:
     node.service("camera/render", RenderRequest, RenderReply, on_render)
     node.service("episode/reset", Empty, BodyPose, on_reset)
     node.service("episode/start", Empty, BodyPose, lambda _: start_pose())
-    if p["rate"] > 0:
-        node.timer(p["rate"], publish_frame)
+    if p.rate > 0:
+        node.timer(p.rate, publish_frame)
     node.log.info(
         "camera ready: %s, target %s at %s, %dx%d, %g Hz",
-        sim.env.scene.name, sim.env.target_name, sim.env.target.round(3), p["image_size"],
-        p["image_size"], p["rate"],
+        sim.env.scene.name, sim.env.target_name, sim.env.target.round(3), p.image_size,
+        p.image_size, p.rate,
     )  # fmt: skip
     node.spin()
 

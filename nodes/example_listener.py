@@ -1,7 +1,15 @@
 """Example graph: counts ``camera/depth`` frames and logs one line per ``period`` seconds."""
 
-PARAMS = {"period": 1.0}
-RANGES = {"period": "(0, inf)"}
+from dataclasses import dataclass
+
+from egoseek.runtime.node_params import param
+
+
+@dataclass(frozen=True)
+class Params:
+    """How often the listener reports what it received."""
+
+    period: float = param(1.0, "seconds between report lines", "(0, inf)")
 
 
 def main() -> None:
@@ -24,7 +32,7 @@ def main() -> None:
 
     node.subscribe("camera/depth", DepthImage, on_depth)
     node.subscribe("camera/stats", Scalar, on_stats)
-    node.timer(1.0 / node.param("period", PARAMS["period"]), report)
+    node.timer(1.0 / node.params(Params).period, report)
     node.spin()
 
 

@@ -4,7 +4,16 @@ Serves ``transformer/set_gain`` (request ``egoseek/Scalar``, the new gain in ``v
 ``egoseek/Trigger``).
 """
 
-PARAMS = {"gain": 1.0}
+from dataclasses import dataclass
+
+from egoseek.runtime.node_params import param
+
+
+@dataclass(frozen=True)
+class Params:
+    """The transformer's starting gain (``transformer/set_gain`` changes it while running)."""
+
+    gain: float = param(1.0, "factor applied to the mean depth published on camera/stats")
 
 
 def main() -> None:
@@ -13,7 +22,7 @@ def main() -> None:
     from egoseek.runtime import Node
 
     node = Node("example_transformer")
-    state = {"gain": node.param("gain", PARAMS["gain"])}
+    state = {"gain": node.params(Params).gain}  # set_gain changes it
     stats = node.publisher("camera/stats", Scalar)
     half = node.publisher("camera/depth_half", DepthImage)
 

@@ -12,25 +12,32 @@ A port in use ends it at start-up with one line (exit 2). The logic is in
     EGOSEEK_HUB=DIR python -m egoseek.nodes.foxglove_bridge --port 8766
 """
 
-PARAMS = {
-    "host": "127.0.0.1",  # the address to bind; 0.0.0.0 serves every interface
-    "port": 8765,
-    "rate": 30.0,  # sends per second at most (the newest message of each topic)
-    "backlog": 256,  # messages queued per client before its oldest are dropped
-    "nice": 10,  # added to the process's niceness (0: leave it)
-    "stats_period": 10.0,  # s between count lines (0: only at the end)
-}
-RANGES = {
-    "port": "[0, 65535]",
-    "rate": "(0, inf)",
-    "backlog": "[1, inf)",
-    "nice": "[0, 19]",
-    "stats_period": "[0, inf)",
-}
+from dataclasses import dataclass
+
+from egoseek.runtime.node_params import param
+
+
+@dataclass(frozen=True)
+class Params:
+    """Where the bridge serves, how often and how much it queues, and its priority."""
+
+    host: str = param("127.0.0.1", "the address to bind; 0.0.0.0 serves every interface")
+    port: int = param(8765, "the WebSocket port (0: any free one)", "[0, 65535]")
+    rate: float = param(
+        30.0, "sends per second at most (the newest message of each topic)", "(0, inf)"
+    )
+    backlog: int = param(
+        256, "messages queued per client before its oldest are dropped", "[1, inf)"
+    )
+    nice: int = param(10, "added to the process's niceness (0: leave it)", "[0, 19]")
+    stats_period: float = param(
+        10.0, "seconds between count lines (0: only at the end)", "[0, inf)"
+    )
 
 
 def main(argv: list[str] | None = None) -> None:
     import argparse
+    import dataclasses
     import os
 
     from egoseek.foxglove.live import ServeError, run_bridge
@@ -40,16 +47,17 @@ def main(argv: list[str] | None = None) -> None:
         prog="python -m egoseek.nodes.foxglove_bridge",
         description="Serve the graph at EGOSEEK_HUB to Foxglove (overrides the launch params).",
     )
-    parser.add_argument("--port", type=int, help=f"default {PARAMS['port']}")
-    parser.add_argument("--host", help=f"default {PARAMS['host']}")
+    parser.add_argument("--port", type=int, help=f"default {Params.port}")
+    parser.add_argument("--host", help=f"default {Params.host}")
     args = parser.parse_args(argv)
     node = Node("foxglove")
-    p = {name: node.param(name, default) for name, default in PARAMS.items()}
-    p.update({k: v for k, v in (("port", args.port), ("host", args.host)) if v is not None})
-    if p["nice"]:
-        os.nice(p["nice"])
+    p = node.params(Params)
+    p = dataclasses.replace(p, port=p.port if args.port is None else args.port,
+                            host=p.host if args.host is None else args.host)  # fmt: skip
+    if p.nice:
+        os.nice(p.nice)
     try:
-        run_bridge(node, p["host"], p["port"], p["rate"], p["backlog"], p["stats_period"])
+        run_bridge(node, p.host, p.port, p.rate, p.backlog, p.stats_period)
     except ServeError as exc:
         node.log.error("%s (foxglove_port:=PORT when launching, --port PORT here)", exc)
         node.close()

@@ -7,15 +7,27 @@ speed) is logged and dropped; out-of-limit goals are clamped and flagged in the 
 SIGINT/SIGTERM the servos hold or go limp as the rig config says (docs/hardware.md).
 """
 
-PARAMS = {
-    "driver": "sim",  # sim | dynamixel
-    "port": "",  # serial port; "" = the rig config's
-    "baud": 0,  # 0 = the rig config's
-    "config": "",  # rig YAML; "" = the packaged hardware/rig.yaml
-    "rate": 0.0,  # state publishing rate (Hz); 0 = the driver's (50 sim, loop_hz dynamixel)
-    "on_shutdown": "",  # hold | limp; "" = the rig config's
-}
-RANGES = {"rate": "[0, inf)", "baud": "[0, inf)"}  # 0: the driver's / the rig config's
+from dataclasses import dataclass
+
+from egoseek.runtime.node_params import param
+
+
+@dataclass(frozen=True)
+class Params:
+    """Which head driver runs, on which port and rig config, and how often it reports."""
+
+    driver: str = param("sim", "the head driver: sim | dynamixel")
+    port: str = param("", "serial port (empty: the rig config's)")
+    baud: int = param(0, "serial baud rate (0: the rig config's)", "[0, inf)")
+    config: str = param("", "rig YAML (empty: the packaged hardware/rig.yaml)")
+    rate: float = param(
+        0.0,
+        "head/state publishing rate in Hz (0: the driver's, 50 sim, loop_hz dynamixel)",
+        "[0, inf)",
+    )
+    on_shutdown: str = param(
+        "", "what the servos do on exit: hold | limp (empty: the rig config's)"
+    )
 
 
 def main() -> None:
@@ -27,11 +39,9 @@ def main() -> None:
     from egoseek.runtime import Node
 
     node = Node("head")
-    p = {name: node.param(name, default) for name, default in PARAMS.items()}
+    p = node.params(Params)
     try:
-        head, rate = make_head(
-            p["driver"], node.now, p["port"], p["baud"], p["config"], p["on_shutdown"]
-        )
+        head, rate = make_head(p.driver, node.now, p.port, p.baud, p.config, p.on_shutdown)
     except (ValueError, RuntimeError) as exc:  # a bad rig config, servos that do not answer
         node.log.error("%s", exc)
         node.close()
@@ -39,10 +49,8 @@ def main() -> None:
     try:
         state = node.publisher("head/state", HeadState)
         node.subscribe("head/command", HeadCommand, lambda msg: apply_command(head, msg, node.log))
-        node.timer(p["rate"] or rate, lambda: state.publish(head.read()))
-        node.log.info(
-            "head ready: driver %s, publishing at %.0f Hz", p["driver"], p["rate"] or rate
-        )
+        node.timer(p.rate or rate, lambda: state.publish(head.read()))
+        node.log.info("head ready: driver %s, publishing at %.0f Hz", p.driver, p.rate or rate)
         node.spin()
     finally:
         # a second signal (the launcher's death signal, then its guardian's) must not cut the

@@ -6,12 +6,20 @@ and ``character/pose`` (CharacterPose), one pose per tick at ``rate`` Hz. The lo
 :class:`egoseek.motion.graph.MotionServer`; a bad request or plan is logged and refused.
 """
 
-PARAMS = {
-    "character": "biped",  # fetch | biped | pfnn
-    "pfnn_weights": "",  # folder of the PFNN weights (character pfnn); see docs/motion.md
-    "rate": 10.0,  # poses per second played out (abstract steps per second); 0 = at once
-}
-RANGES = {"rate": "[0, inf)"}  # 0: at once
+from dataclasses import dataclass
+
+from egoseek.runtime.node_params import param
+
+
+@dataclass(frozen=True)
+class Params:
+    """Which motion generator runs, and how fast it plays its poses out."""
+
+    character: str = param("biped", "the motion generator: fetch | biped | pfnn")
+    pfnn_weights: str = param("", "folder of the PFNN weights (character pfnn); see docs/motion.md")
+    rate: float = param(
+        10.0, "poses per second played out, one per abstract step (0: at once)", "[0, inf)"
+    )
 
 
 def main() -> None:
@@ -21,11 +29,9 @@ def main() -> None:
     from egoseek.runtime import Node
 
     node = Node("motion")
-    p = {name: node.param(name, default) for name, default in PARAMS.items()}
+    p = node.params(Params)
     try:
-        server = MotionServer(
-            make_generator(p["character"], pfnn_weights=p["pfnn_weights"] or None)
-        )
+        server = MotionServer(make_generator(p.character, pfnn_weights=p.pfnn_weights or None))
     except ValueError as exc:  # an unknown character, missing or broken PFNN weights
         node.log.error("%s", exc)
         node.close()
@@ -45,14 +51,14 @@ def main() -> None:
             server.on_plan(msg)
         except ValueError as exc:
             node.log.warning("dropped plan %d: %s", msg.plan_id, exc)
-        while p["rate"] <= 0 and publish_next():  # no pacing: every pose at once
+        while p.rate <= 0 and publish_next():  # no pacing: every pose at once
             pass
 
     node.service("motion/generate", GenerateRequest, GenerateReply, server.on_generate)
     node.subscribe("plan", Plan, on_plan)
-    if p["rate"] > 0:
-        node.timer(p["rate"], publish_next)
-    node.log.info("motion ready: %s at %g poses/s", p["character"], p["rate"])
+    if p.rate > 0:
+        node.timer(p.rate, publish_next)
+    node.log.info("motion ready: %s at %g poses/s", p.character, p.rate)
     node.spin()
 
 

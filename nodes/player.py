@@ -5,16 +5,24 @@ Params: ``path`` (the MCAP log), ``topics`` (comma-separated; empty: all), ``rat
 subscribers). The node exits when the log ends (mark it ``required`` to end the launch too).
 """
 
-PARAMS = {
-    "path": "",
-    "topics": "",
-    "rate": 1.0,
-    "loop": False,
-    "start": 0.0,
-    "clock": False,
-    "delay": 1.0,
-}
-RANGES = {"rate": "(0, inf)", "start": "[0, inf)", "delay": "[0, inf)"}
+from dataclasses import dataclass
+
+from egoseek.runtime.node_params import param
+
+
+@dataclass(frozen=True)
+class Params:
+    """Which log is played, which of its topics, how fast and from where."""
+
+    path: str = param("", "the MCAP log to play")
+    topics: str = param("", "topics to play, comma-separated (empty: all)")
+    rate: float = param(1.0, "playback speed (2: twice as fast)", "(0, inf)")
+    loop: bool = param(False, "start again at the end")
+    start: float = param(0.0, "seconds into the log to start at", "[0, inf)")
+    clock: bool = param(False, "publish /clock from the log's stamps (for use_sim_time nodes)")
+    delay: float = param(
+        1.0, "seconds to wait before the first message (subscribers connect)", "[0, inf)"
+    )
 
 
 def main() -> None:
@@ -24,15 +32,17 @@ def main() -> None:
     from egoseek.runtime import Node
 
     node = Node("player")
-    path, topics, rate, loop, start, clock, delay = (node.param(k, v) for k, v in PARAMS.items())
+    p = node.params(Params)
     try:
-        reader = LogReader(path or "(no path parameter given)")
+        reader = LogReader(p.path or "(no path parameter given)")
         if reader.truncated:
             node.log.warning("%s", truncation_warning(reader.info()))
-        names = [t.strip() for t in topics.split(",") if t.strip()] or None
-        options = PlayOptions(rate=rate, loop=loop, topics=names, start_s=start, clock=clock)
-        node.log.info("playing %s at rate %g", path, rate)
-        stats = play(node, reader, options, delay_s=delay)
+        names = [t.strip() for t in p.topics.split(",") if t.strip()] or None
+        options = PlayOptions(
+            rate=p.rate, loop=p.loop, topics=names, start_s=p.start, clock=p.clock
+        )
+        node.log.info("playing %s at rate %g", p.path, p.rate)
+        stats = play(node, reader, options, delay_s=p.delay)
     except (LogError, ValueError) as exc:
         node.log.error("%s", exc)
         node.close()

@@ -8,17 +8,31 @@ body's odometry (the latest ``body/pose``, BodyPose; none: a body that does not 
 unless ``deterministic`` is false. A bad message is logged and dropped.
 """
 
-PARAMS = {
-    "policy": "default",  # default | path to a policy.pt | random | noisy
-    "deterministic": True,  # evaluation mode: the same observation gives the same action
-    "stream": True,  # camera/depth + head/state -> policy/action
-    "history": 5,  # depth frames per observation
-    "device": "cpu",  # cpu | cuda
-    "seed": 0,  # for the random and noisy baselines
-    "camera_height": 1.65,  # streaming without body/pose (a fixed rig): the camera's height, m
-    "threads": 1,  # torch CPU threads (0: torch's default); 1 leaves the other cores to the graph
-}
-RANGES = {"history": "[1, inf)", "camera_height": "(0, 3)", "threads": "[0, inf)"}
+from dataclasses import dataclass
+
+from egoseek.runtime.node_params import param
+
+
+@dataclass(frozen=True)
+class Params:
+    """Which policy serves, how, and on how many threads."""
+
+    policy: str = param(
+        "default", "default | a path to a policy.pt | random | noisy (or another load_policy name)"
+    )
+    deterministic: bool = param(True, "evaluation mode: the same observation gives the same action")
+    stream: bool = param(True, "also turn camera/depth + head/state into policy/action")
+    history: int = param(5, "depth frames per observation", "[1, inf)")
+    device: str = param("cpu", "torch device: cpu | cuda")
+    seed: int = param(0, "seed of the random and noisy baselines")
+    camera_height: float = param(
+        1.65, "streaming without body/pose (a fixed rig): the camera's height (m)", "(0, 3)"
+    )
+    threads: int = param(
+        1,
+        "torch CPU threads (0: torch's default); 1 leaves the other cores to the graph",
+        "[0, inf)",
+    )
 
 
 def main() -> None:
@@ -29,21 +43,21 @@ def main() -> None:
     from egoseek.runtime.queues import EVERY_MESSAGE
 
     node = Node("policy")
-    p = {name: node.param(name, default) for name, default in PARAMS.items()}
-    if p["threads"] > 0:  # torch's default takes every core and fights the camera and replanner
+    p = node.params(Params)
+    if p.threads > 0:  # torch's default takes every core and fights the camera and replanner
         import torch
 
-        torch.set_num_threads(p["threads"])
+        torch.set_num_threads(p.threads)
     try:
-        policy = load_policy(p["policy"], device=p["device"], seed=p["seed"])
-        server = PolicyServer(policy, history=p["history"], deterministic=p["deterministic"],
-                              camera_height=p["camera_height"])  # fmt: skip
+        policy = load_policy(p.policy, device=p.device, seed=p.seed)
+        server = PolicyServer(policy, history=p.history, deterministic=p.deterministic,
+                              camera_height=p.camera_height)  # fmt: skip
     except (PolicyError, ValueError) as exc:
         node.log.error("%s", exc)
         node.close()
         raise SystemExit(2) from None
     node.service("policy/act", ActRequest, ActReply, server.act_request)
-    if p["stream"]:
+    if p.stream:
         actions = node.publisher("policy/action", Action)
 
         def on_depth(msg: DepthImage) -> None:
@@ -66,7 +80,7 @@ def main() -> None:
                 node.log.warning("dropped a body/pose: %s", exc)
 
         node.subscribe("body/pose", BodyPose, on_body, queue=EVERY_MESSAGE)
-    node.log.info("policy ready: %s (%s)", p["policy"], "streaming" if p["stream"] else "service")
+    node.log.info("policy ready: %s (%s)", p.policy, "streaming" if p.stream else "service")
     node.spin()
 
 

@@ -10,60 +10,70 @@ service in ``wait_for`` (Empty -> Empty; launch/sim.yaml: the viewer's ``viewer/
 waits up to ``wait_timeout`` s for an answer. Logic: :mod:`egoseek.motion.graph`.
 """
 
-PARAMS = {
-    "character": "biped",  # must match the motion node's
-    "scene_seed": 0,  # the camera node's scene (for the abstract model's collisions)
-    "scene_path": "",
-    "T": 10,  # plan horizon (steps)
-    "M": 3,  # executed steps per plan
-    "method": "ours",  # ours | 1-step
-    "one_step_horizon": 5,  # 1-step: extrapolated steps
-    "sidesteps": "auto",  # plans may step sideways: auto (unless the character cannot) | yes | no
-    "stuck_cycles": 3,  # still cycles before the policy hears it is blocked (0 = never)
-    "episodes": 0,  # stop after this many episodes (0 = run forever)
-    "rate": 10.0,  # executed steps per second (0 = as fast as possible)
-    "max_steps": 100,  # safety stop per episode
-    "timeout": 5.0,  # service call timeout (s)
-    "wait_for": "",  # services to wait for before the first episode, comma-separated (viewer/ready)
-    "wait_timeout": 30.0,  # seconds to wait for each; then a warning, and the run starts anyway
-}
-RANGES = {  # launch/ranges.py: checked by the launcher before anything starts
-    "T": "[1, inf)",
-    "M": "[1, inf)",
-    "one_step_horizon": "[1, inf)",
-    "stuck_cycles": "[0, inf)",
-    "episodes": "[0, inf)",
-    "rate": "[0, inf)",  # 0: as fast as possible
-    "max_steps": "[1, inf)",
-    "timeout": "(0, inf)",
-    "wait_timeout": "[0, inf)",
-}
+from dataclasses import dataclass
+
+from egoseek.runtime.node_params import param
+
+
+@dataclass(frozen=True)
+class Params:
+    """Algorithm 1's settings, the scene its abstract model moves in, and the run's pacing."""
+
+    character: str = param("biped", "the motion node's character: fetch | biped | pfnn")
+    scene_seed: int = param(0, "the camera node's home seed (the abstract model's collisions)")
+    scene_path: str = param("", "or the camera node's mesh file")
+    T: int = param(10, "plan horizon (steps)", "[1, inf)")
+    M: int = param(3, "executed steps per plan", "[1, inf)")
+    method: str = param("ours", "ours (Algorithm 1) | 1-step (the baseline)")
+    one_step_horizon: int = param(5, "1-step: extrapolated steps", "[1, inf)")
+    sidesteps: str = param(
+        "auto", "plans may step sideways: auto (unless the character cannot) | yes | no"
+    )
+    stuck_cycles: int = param(
+        3, "still cycles before the policy hears it is blocked (0: never)", "[0, inf)"
+    )
+    episodes: int = param(0, "stop after this many episodes (0: run forever)", "[0, inf)")
+    rate: float = param(10.0, "executed steps per second (0: as fast as possible)", "[0, inf)")
+    max_steps: int = param(100, "safety stop per episode (steps)", "[1, inf)")
+    timeout: float = param(5.0, "service call timeout (s)", "(0, inf)")
+    wait_for: str = param(
+        "", "services to wait for before the first episode, comma-separated (viewer/ready)"
+    )
+    wait_timeout: float = param(
+        30.0, "seconds to wait for each; then a warning, and the run starts anyway", "[0, inf)"
+    )
 
 
 def main() -> None:
     from egoseek.messages import Empty, EpisodeStatus, HeadCommand, Plan
     from egoseek.motion.graph import ReplannerLoop, build_replanner
+    from egoseek.motion.replanner import ReplannerConfig
     from egoseek.runtime import Node, ServiceError
 
     node = Node("replanner")
-    p = {name: node.param(name, default) for name, default in PARAMS.items()}
+    p = node.params(Params)
     try:
-        replanner, reset_episode = build_replanner(node, p)
+        config = ReplannerConfig(T=p.T, M=p.M, method=p.method, stuck_cycles=p.stuck_cycles,
+                                 one_step_horizon=p.one_step_horizon)  # fmt: skip
+        scene = p.scene_path or p.scene_seed
+        replanner, reset_episode = build_replanner(
+            node, p.character, scene, config, p.sidesteps, p.timeout
+        )
     except (ValueError, FileNotFoundError) as exc:
         node.log.error("%s", exc)
         node.close()
         raise SystemExit(2) from None
-    for name in [n.strip() for n in str(p["wait_for"]).split(",") if n.strip()]:
+    for name in [n.strip() for n in p.wait_for.split(",") if n.strip()]:
         node.log.info("waiting for %s", name)
         try:  # e.g. the viewer, whose video should show the first episode too
-            node.client(name, Empty, Empty).call(Empty(), timeout=float(p["wait_timeout"]))
+            node.client(name, Empty, Empty).call(Empty(), timeout=p.wait_timeout)
         except ServiceError as exc:
             node.log.warning("%s; starting without it", exc)
     plan_pub = node.publisher("plan", Plan)
     head_pub = node.publisher("head/command", HeadCommand)
     loop = ReplannerLoop(
         replanner, reset_episode, plan_pub.publish, head_pub.publish, node.shutdown,
-        p["episodes"], p["rate"], p["max_steps"], log=node.log,
+        p.episodes, p.rate, p.max_steps, log=node.log,
     )  # fmt: skip
 
     def tick() -> None:
@@ -74,7 +84,7 @@ def main() -> None:
 
     node.subscribe("episode/status", EpisodeStatus, loop.on_status)
     node.timer(200.0, tick)
-    node.log.info("replanner ready: %s, T=%d M=%d, %s", p["character"], p["T"], p["M"], p["method"])
+    node.log.info("replanner ready: %s, T=%d M=%d, %s", p.character, p.T, p.M, p.method)
     node.spin()
 
 

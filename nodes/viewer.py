@@ -13,16 +13,26 @@ draw: it answers at once and idles. The logic is in :mod:`egoseek.viewer.run_vie
 :mod:`egoseek.viewer.frames`.
 """
 
-PARAMS = {
-    "video": "",  # mp4 to write; "" = no video
-    "summary": "",  # PNG; "" = beside the video (VIDEO-summary.png), or none without a video
-    "fps": 5.0,  # frames rendered per second at most
-    "width": 640,  # third-person view (pixels); the depth panel adds `height`
-    "height": 360,
-    "scene_seed": 0,  # the camera node's home
-    "scene_path": "",  # or its mesh file
-}
-RANGES = {"fps": "(0, inf)", "width": "[16, inf)", "height": "[16, inf)"}
+from dataclasses import dataclass
+
+from egoseek.runtime.node_params import param
+
+
+@dataclass(frozen=True)
+class Params:
+    """What the viewer draws, how big and how often, and the scene it draws."""
+
+    video: str = param("", "mp4 to write (empty: no video)")
+    summary: str = param(
+        "", "PNG summary (empty: beside the video as VIDEO-summary.png, or none without a video)"
+    )
+    fps: float = param(5.0, "frames rendered per second at most", "(0, inf)")
+    width: int = param(640, "third-person view width (pixels)", "[16, inf)")
+    height: int = param(
+        360, "third-person view height (pixels); the depth panel adds as much", "[16, inf)"
+    )
+    scene_seed: int = param(0, "the camera node's home seed")
+    scene_path: str = param("", "or the camera node's mesh file")
 
 
 def main() -> None:
@@ -34,11 +44,11 @@ def main() -> None:
     from egoseek.viewer.run_view import LiveOutput, RunView
 
     node = Node("viewer")
-    p = {name: node.param(name, default) for name, default in PARAMS.items()}
+    p = node.params(Params)
     # declared now, answered from spin(): a caller waits until the set-up below is done
     node.service("viewer/ready", Empty, Empty, lambda _request: Empty())
-    video = p["video"]
-    summary = p["summary"] or (str(Path(video).with_suffix("")) + "-summary.png" if video else "")
+    video = p.video
+    summary = p.summary or (str(Path(video).with_suffix("")) + "-summary.png" if video else "")
     if not video and not summary:
         node.log.info("no video or summary path given: nothing to draw")
         node.spin()
@@ -49,13 +59,13 @@ def main() -> None:
     for topic, handler in view.handlers().items():
         node.subscribe(topic, types[topic], _dropping_bad(node, topic, handler))
     try:
-        output = LiveOutput(view, _scene(p), video or None, summary or None, p["fps"],
+        output = LiveOutput(view, _scene(p), video or None, summary or None, p.fps,
                             _config(p))  # fmt: skip
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
         node.log.error("cannot set up the viewer: %s", exc)
         node.close()
         raise SystemExit(2) from None
-    node.timer(p["fps"], output.tick)
+    node.timer(p.fps, output.tick)
     node.log.info("viewer ready: %s", ", ".join(f for f in (video, summary) if f))
     node.spin()
     # Finish the files even if the launcher's SIGTERM comes meanwhile (its SIGKILL still ends it).
@@ -79,16 +89,16 @@ def _dropping_bad(node, topic: str, handler):
     return on_message
 
 
-def _scene(p: dict):
+def _scene(p: Params):
     from egoseek.sim import load_scene, make_home
 
-    return load_scene(p["scene_path"]) if p["scene_path"] else make_home(p["scene_seed"])
+    return load_scene(p.scene_path) if p.scene_path else make_home(p.scene_seed)
 
 
-def _config(p: dict):
+def _config(p: Params):
     from egoseek.viewer.frames import ViewConfig
 
-    return ViewConfig(width=p["width"], height=p["height"])
+    return ViewConfig(width=p.width, height=p.height)
 
 
 if __name__ == "__main__":

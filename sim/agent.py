@@ -10,9 +10,9 @@ within the step when nothing is in the way (a dead-beat controller: the abstract
 replanner reads is exactly what the agent does); a smaller gain adds the lag of a softer
 controller, and the part of the target not reached carries over to the next step.
 
-Collisions: the body is a vertical cylinder of ``radius``; a position is free when the scene's
+Collisions: the body is a vertical cylinder of ``body_radius``; a position is free when the scene's
 footprint clearance (sim/occupancy.py, a 2 cm grid with a distance transform) exceeds
-``radius + safety_margin``. A translation is checked at points no farther apart than
+``body_radius + safety_margin``. A translation is checked at points no farther apart than
 ``check_spacing`` along the straight move; at the first blocked point the body stops at the last
 free point found by bisection (to ``bisect_tolerance``), so it never passes through an obstacle,
 and the step counts one collision. The body does not slide along the obstacle (a blocked step
@@ -28,6 +28,8 @@ from typing import Protocol
 
 import numpy as np
 
+from .dimensions import BODY_RADIUS
+
 STATE_SIZE = 6
 ACTION_SIZE = 5
 
@@ -40,11 +42,6 @@ class Clearance(Protocol):
     def clearance(self, xy: np.ndarray) -> np.ndarray: ...
 
 
-BODY_RADIUS = 0.25
-"""The abstract agent's radius (m, ``AgentConfig.radius``); searchers' maps keep this clearance
-unless told the body they drive is wider."""
-
-
 @dataclass(frozen=True)
 class AgentConfig:
     """The abstract agent's body, limits and controller (one abstract step is 0.15 s).
@@ -53,8 +50,8 @@ class AgentConfig:
     searching a home on foot: the numbers per step are the per-second figures times 0.15 s.
     """
 
-    radius: float = BODY_RADIUS
-    """Body cylinder radius (m): half an adult's shoulder width (about 0.45 m) plus a little."""
+    body_radius: float = BODY_RADIUS
+    """Body cylinder radius (m; ``sim.dimensions.BODY_RADIUS``, which says why that size)."""
 
     max_step: tuple[float, float, float, float, float] = (0.2, 0.1, 0.5, 0.25, 0.25)
     """Per-step limit of each action dimension ``[dx, dy, dyaw, dtilt, dpan]`` (m, m, rad, rad,
@@ -77,7 +74,7 @@ class AgentConfig:
     the target within the step."""
 
     safety_margin: float | None = None
-    """Extra clearance (m) added to the radius in collision checks; ``None`` = one cell of the
+    """Extra clearance (m) added to ``body_radius`` in collision checks; ``None`` = one cell of the
     free-space grid (with a one-cell margin the grid missed 1 collision in 20,000 cylinder
     queries against exact geometry, by 1.1 mm)."""
 
@@ -99,8 +96,8 @@ class AgentConfig:
             raise ValueError(f"max_step needs {ACTION_SIZE} non-negative values: {self.max_step}")
         if not 0.0 < self.gain <= 1.0:
             raise ValueError(f"gain must be in (0, 1], got {self.gain}")
-        if self.radius <= 0:
-            raise ValueError(f"radius must be positive, got {self.radius}")
+        if self.body_radius <= 0:
+            raise ValueError(f"body_radius must be positive, got {self.body_radius}")
         for name in ("tilt_limits", "pan_limits"):
             lo, hi = getattr(self, name)
             if not lo <= 0.0 <= hi:
@@ -137,7 +134,7 @@ class AbstractAgent:
     def is_free(self, xy: np.ndarray) -> np.ndarray:
         """``bool[N]``: the body fits at each point (radius plus the safety margin)."""
         xy = np.atleast_2d(np.asarray(xy, dtype=np.float64))
-        return self.free_space.clearance(xy) > self.config.radius + self.margin
+        return self.free_space.clearance(xy) > self.config.body_radius + self.margin
 
     def clamp_head(self, tilt: float, pan: float) -> tuple[float, float]:
         """Head angles clipped to the joint limits (or the locked head)."""
@@ -159,7 +156,7 @@ class AbstractAgent:
         if not self.is_free(state[:2])[0]:
             raise ValueError(
                 f"start ({state[0]:.3f}, {state[1]:.3f}) collides: a body of radius "
-                f"{self.config.radius} m does not fit there"
+                f"{self.config.body_radius} m does not fit there"
             )
         self.state = state.copy()
         self.state[2] = wrap_angle(self.state[2])

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from egoseek.sim.agent import AgentConfig
+from egoseek.sim.dimensions import BODY_RADIUS
 from egoseek.sim.render import camera_pose_from_state
 from egoseek.sim.task import SearchEnv
 
@@ -49,7 +50,7 @@ class CameraSim:
         max_steps: steps after which the episode times out (0 = never).
         success_distance: success radius (m).
         seed: the first episode's seed; each reset without one continues the generator.
-        radius: the body radius for collision counting and collision-free starts (m).
+        body_radius: the body's radius for collision counting and collision-free starts (m).
 
     The settings are keyword-only: eight of them by position were easy to give in the wrong order.
     """
@@ -64,7 +65,7 @@ class CameraSim:
         max_steps: int = 100,
         success_distance: float = 0.5,
         seed: int | None = 0,
-        radius: float = AgentConfig.radius,
+        body_radius: float = BODY_RADIUS,
     ) -> None:
         self.env = SearchEnv(
             scene=scene,
@@ -75,7 +76,7 @@ class CameraSim:
             target=target,
             max_steps=max(max_steps, 1),
             success_distance=success_distance,
-            agent_config=AgentConfig(radius=radius),
+            agent_config=AgentConfig(body_radius=body_radius),
         )
         self.max_steps = int(max_steps)
         self.success_distance = float(success_distance)

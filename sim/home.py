@@ -28,6 +28,7 @@ from shapely.geometry import Polygon
 from shapely.geometry import box as rect
 
 from egoseek.sim import furniture as fur
+from egoseek.sim.dimensions import SCENE_RADIUS
 from egoseek.sim.furniture import Piece
 from egoseek.sim.occupancy import FreeSpace, rasterise
 from egoseek.sim.scene import Room, Scene, Surface, reachable_surfaces
@@ -36,7 +37,6 @@ TRAIN_SEEDS = range(0, 1000)
 WALL_HEIGHT = 2.5  # m
 WALL_THICKNESS = 0.1  # m
 DOOR_WIDTH = (0.9, 1.1)  # m
-BODY_RADIUS = 0.27  # m: the agent's 0.25 m cylinder plus its one-cell safety margin
 MAX_ATTEMPTS = 40
 
 
@@ -414,11 +414,11 @@ def _build(plan: _Plan, name: str, seed: int) -> tuple[Scene, str | None]:
     mesh = trimesh.util.concatenate([floor, *obstacles])
     mesh.metadata["name"] = name
     free = FreeSpace.from_obstacles(floor_poly, obstacles)
-    surfaces = reachable_surfaces(plan.surfaces, free, BODY_RADIUS)
+    surfaces = reachable_surfaces(plan.surfaces, free, SCENE_RADIUS)
     scene = Scene(name, seed, mesh, obstacles, surfaces, free, plan.rooms)
-    if free.connected_components(BODY_RADIUS) != 1:
+    if free.connected_components(SCENE_RADIUS) != 1:
         return scene, "the free space is split into separate regions"
-    main = free.region(BODY_RADIUS)
+    main = free.region(SCENE_RADIUS)
     for room in plan.rooms:
         inside = _cells_in(free, room.polygon)
         if main[inside].sum() * free.resolution**2 < 1.0:

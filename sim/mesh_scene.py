@@ -33,6 +33,7 @@ import shapely
 import trimesh
 from shapely.geometry import Polygon
 
+from egoseek.sim.dimensions import SCENE_RADIUS
 from egoseek.sim.furniture import LOW_CABINET_TOP
 from egoseek.sim.occupancy import FreeSpace
 from egoseek.sim.scene import TARGET_MARGIN, Room, Scene, Surface, reachable_surfaces
@@ -42,7 +43,6 @@ UP_NORMAL = 0.95  # face normal z above this: facing up
 SURFACE_Z = (0.05, 2.0)  # m: heights of placement surfaces
 CABINET_ROOF = 0.6  # m: something this close above a surface makes it a cabinet interior
 HEADROOM = 0.22  # m: a YCB object must fit above a surface
-BODY_RADIUS = 0.27  # m: the agent's cylinder plus its safety margin
 
 
 class SceneError(ValueError):
@@ -50,11 +50,13 @@ class SceneError(ValueError):
 
 
 def load_scene(
-    path: str | Path, sidecar: str | Path | None = None, body_radius: float = BODY_RADIUS
+    path: str | Path, sidecar: str | Path | None = None, clearance: float = SCENE_RADIUS
 ) -> Scene:
     """Load a mesh file (.glb, .gltf, .obj, .ply, .stl, .off) as a :class:`Scene`.
 
     ``sidecar`` names a JSON file; by default ``PATH.json`` beside the mesh is used if present.
+    ``clearance``: the radius (m) its free floor and reachable surfaces are found for, a body's
+    radius plus the safety margin (``sim.agent.SCENE_RADIUS`` for the abstract agent).
     """
     path = Path(path)
     side = _read_sidecar(path, sidecar)
@@ -77,7 +79,7 @@ def load_scene(
         floor = _faces_outline(mesh, floor_faces)
     free = FreeSpace.from_obstacles(floor, [obstacles] if obstacles is not None else [])
     try:
-        free.region(body_radius)
+        free.region(clearance)
     except ValueError as exc:
         raise SceneError(
             f"{path.name}: no free space for the body: {exc}. Check the floor ({floor.area:.1f} "
@@ -87,7 +89,7 @@ def load_scene(
     if "surfaces" in side:
         surfaces = [Surface.from_json(s) for s in side["surfaces"]]
     else:
-        surfaces = reachable_surfaces(find_surfaces(mesh), free, body_radius)
+        surfaces = reachable_surfaces(find_surfaces(mesh), free, clearance)
     rooms = [Room.from_json(r) for r in side.get("rooms", [])] or [Room("floor", floor)]
     name = side.get("name") or path.stem
     parts = [obstacles] if obstacles is not None else []

@@ -24,6 +24,8 @@ from scipy.sparse.csgraph import dijkstra
 from shapely.geometry import MultiPolygon, Polygon, box
 from shapely.ops import unary_union
 
+from .dimensions import GRID_RESOLUTION
+
 Z_MIN = 0.02  # m; faces lower than this are floor, not obstacle
 Z_MAX = 1.9  # m; what is higher than this does not block the body
 
@@ -100,7 +102,7 @@ class FreeSpace:
         floor: Polygon,
         footprints: list[Polygon] | None = None,
         points: np.ndarray | None = None,
-        resolution: float = 0.02,
+        resolution: float = GRID_RESOLUTION,
         path_resolution: float = 0.06,
     ) -> None:
         self.floor = floor

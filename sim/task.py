@@ -290,8 +290,8 @@ class SearchEnv(gym.Env):
         start = self._draw_start(rng, options.get("start"))
         self.agent.reset(start)
         self.odometry.reset(start[:3], self._odometry_rng(seed))
-        body_radius = self.agent.config.radius + self.agent.margin
-        self._geodesic = self.scene.free_space.geodesic_field(self.target[:2], body_radius)
+        clearance = self.agent.config.body_radius + self.agent.margin
+        self._geodesic = self.scene.free_space.geodesic_field(self.target[:2], clearance)
         self._shortest = float(self._geodesic(start[:2])[0])
         self._steps = 0
         depth, mask = self._observe_state()
@@ -379,8 +379,8 @@ class SearchEnv(gym.Env):
         if given is not None:
             x, y, yaw = (float(v) for v in given)
             return np.array([x, y, yaw, self._base_height, tilt, pan])
-        body_radius = self.agent.config.radius + self.agent.margin
-        xy = self.scene.free_space.sample_free(rng, body_radius, tries)
+        clearance = self.agent.config.body_radius + self.agent.margin
+        xy = self.scene.free_space.sample_free(rng, clearance, tries)
         far = np.hypot(*(xy - self.target[:2]).T) > self.success_distance
         xy = xy[int(np.argmax(far))]  # the first far one (or the first at all, if none is far)
         yaw = rng.uniform(-math.pi, math.pi)

@@ -70,6 +70,12 @@ CASES = [
      "parameter 'rate' must be in (0, inf), got 0.0"),
     ("queue-policy", "nodes:\n  - name: l\n    node: example_listener\n    queues:\n      camera/depth: newest\n",
      {}, 5, "queues: camera/depth: queue 'newest' is not a policy"),
+    ("camera-range", "nodes:\n  - name: cam\n    node: camera\n    params: {body_radius: 0}\n", {}, 4,
+     "node 'cam': parameter 'body_radius' must be in (0, inf), got 0.0"),
+    ("camera-type", "nodes:\n  - name: cam\n    node: camera\n    params: {image_size: 84.5}\n", {}, 4,
+     "node 'cam': parameter 'image_size' must be an integer, got 84.5"),
+    ("camera-unknown", "nodes:\n  - name: cam\n    node: camera\n    params: {radius: 0.3}\n", {}, 4,
+     "unknown parameter 'radius'"),
     ("unranged-nan", "nodes:\n  - name: t\n    node: example_transformer\n    params: {gain: .nan}\n",
      {}, 4, "parameter 'gain' must be a finite number, got nan"),
 ]  # fmt: skip

@@ -92,13 +92,15 @@ def test_eval_fullbody_options_reach_the_episodes(tmp_path):
 def test_abstract_body_gives_the_abstract_model_the_characters_limits():
     base = AgentConfig()
     fetch = abstract_body(make_generator("fetch"), base)
-    assert fetch.radius == 0.28  # fetch's round base is wider than the 0.25 m cylinder
+    assert fetch.body_radius == 0.28  # fetch's round base is wider than the 0.25 m cylinder
     assert fetch.max_step[:2] == (0.15, 0.0)  # 1.0 m/s over a 0.15 s step, no side-steps
     assert fetch.max_step[2:] == base.max_step[2:]  # turns and the head as the policy's
     only = abstract_body(make_generator("fetch"), base, limits=("footprint", "speed"))
-    assert only.radius == 0.28 and only.max_step[:2] == (0.15, base.max_step[1])
+    assert only.body_radius == 0.28 and only.max_step[:2] == (0.15, base.max_step[1])
     biped = abstract_body(make_generator("biped"), base)
-    assert biped.max_step == base.max_step and biped.radius == base.radius  # 1.6 m/s > 1.33
+    assert (
+        biped.max_step == base.max_step and biped.body_radius == base.body_radius
+    )  # 1.6 m/s > 1.33
 
 
 def test_eval_fullbody_abstract_body_runs_the_slower_body(tmp_path):

@@ -255,7 +255,7 @@ def test_nominal_body_facts_match_the_loaded_generator(name):
 
     gen = make(name)
     radius, height, holonomic, margin = nominal(name)
-    assert radius == gen.footprint_radius
+    assert radius == gen.body_radius
     assert holonomic == gen.holonomic
     assert margin == gen.plan_margin
     assert height == pytest.approx(gen.camera_height, abs=0.01)

@@ -141,5 +141,5 @@ def test_pfnn_keeps_its_footprint_out_of_a_wall_the_plan_walks_into():
     plan = bench_plans()["line"]  # walks to x = 2.9 m
     gen.reset(plan[0])
     chunk = gen.generate(plan, len(plan) - 1, dense=True)
-    assert chunk.frames_roots[:, 0].max() < 1.0 - gen.footprint_radius + 0.01
+    assert chunk.frames_roots[:, 0].max() < 1.0 - gen.body_radius + 0.01
     assert chunk.frames_roots[-1, 0] > 0.7  # it walked up to the wall

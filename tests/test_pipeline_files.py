@@ -9,6 +9,8 @@ import sys
 
 import pytest
 
+from egoseek.motion.graph import nominal
+
 CORE = ("head", "camera", "policy", "motion", "replanner")
 
 
@@ -26,7 +28,7 @@ def resolved(*arguments: str) -> dict:
 def test_arguments_reach_the_nodes_that_use_them():
     nodes = resolved("character:=fetch", "head:=dynamixel", "port:=/dev/ttyUSB7", "baud:=57600",
                      "T:=12", "M:=4", "episodes:=2", "scene_seed:=5", "max_steps:=40",
-                     "record:=r.mcap", "video:=v.mp4", "policy:=random", "radius:=0.31")  # fmt: skip
+                     "record:=r.mcap", "video:=v.mp4", "policy:=random", "body_radius:=0.31")  # fmt: skip
     assert list(nodes) == ["recorder", "viewer", *CORE]  # the recorder subscribes first
     assert nodes["head"]["params"] | {"driver": "dynamixel", "port": "/dev/ttyUSB7",
                                       "baud": 57600} == nodes["head"]["params"]  # fmt: skip
@@ -37,8 +39,9 @@ def test_arguments_reach_the_nodes_that_use_them():
     )
     assert nodes["camera"]["params"]["scene_seed"] == nodes["viewer"]["params"]["scene_seed"] == 5
     assert nodes["camera"]["params"]["max_steps"] == 40
-    assert nodes["camera"]["params"]["radius"] == 0.31
-    assert resolved()["camera"]["params"]["radius"] == 0.28  # fits every character
+    assert nodes["camera"]["params"]["body_radius"] == 0.31
+    widest = max(nominal(character)[0] for character in ("fetch", "biped", "pfnn"))
+    assert resolved()["camera"]["params"]["body_radius"] == widest  # fits every character
     assert nodes["policy"]["params"] == {"policy": "random", "stream": False, "seed": 0}
     assert nodes["recorder"]["params"]["path"] == "r.mcap"
     assert "recorder" not in resolved("policy:=random")  # no record:=, no recorder

@@ -180,7 +180,7 @@ def test_poses_that_would_penetrate_are_cut_and_the_body_holds(generator):
         M=5, T=10, generator=generator, clearance=wall_clearance, policy=straight_ahead
     )
     replanner.reset(np.array([0.0, 0.0, 0.0, 1.5, 0.0, 0.0]))
-    radius = replanner.generator.footprint_radius
+    radius = replanner.generator.body_radius
     cycles = [replanner.cycle() for _ in range(12)]
     roots = np.concatenate([c.chunk.roots for c in cycles])
     assert wall_clearance(roots[:, :2]).min() >= radius  # never into the wall
@@ -247,7 +247,7 @@ def test_real_scene_renderer_and_agent():
     env = SearchEnv(scene=3, seed=0, randomize_height=False, height_noise=0.0)
     _, info = env.reset(seed=0)
     gen = make_generator("biped")
-    agent = AbstractAgent(env.scene.free_space, AgentConfig(radius=gen.footprint_radius))
+    agent = AbstractAgent(env.scene.free_space, AgentConfig(body_radius=gen.body_radius))
     policy = SweepPolicy()
     replanner = Replanner(
         env.render_state,
@@ -261,9 +261,11 @@ def test_real_scene_renderer_and_agent():
     for _ in range(5):
         cycle = replanner.cycle()
         clearance = env.scene.free_space.clearance(cycle.chunk.roots[:, :2])
-        assert np.all(clearance >= gen.footprint_radius)
+        assert np.all(clearance >= gen.body_radius)
         plan_clearance = env.scene.free_space.clearance(cycle.plan[:, :2])
-        assert np.all(plan_clearance > agent.config.radius)  # the abstract plan is collision-free
+        assert np.all(
+            plan_clearance > agent.config.body_radius
+        )  # the abstract plan is collision-free
         depth, _ = env.render_state(cycle.states[-1])
         assert np.array_equal(replanner.history.frames[0], depth)  # o_M at the executed pose
         assert 0.0 <= depth.min() and depth.max() <= 1.0

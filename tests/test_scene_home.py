@@ -7,7 +7,8 @@ import pytest
 import shapely
 
 from egoseek.sim import make_home
-from egoseek.sim.home import BODY_RADIUS, is_training_seed, seed_split
+from egoseek.sim.dimensions import SCENE_RADIUS
+from egoseek.sim.home import is_training_seed, seed_split
 from egoseek.sim.scene import SUCCESS_REACH
 
 SEEDS = (0, 7, 1234)  # two training seeds and a held-out one
@@ -44,9 +45,9 @@ def test_conventions_and_size(home):
 
 def test_free_space_is_one_region_reaching_every_room(home):
     free = home.free_space
-    assert free.connected_components(BODY_RADIUS) == 1
+    assert free.connected_components(SCENE_RADIUS) == 1
     rng = np.random.default_rng(0)
-    pts = free.sample_free(rng, BODY_RADIUS, 4000)
+    pts = free.sample_free(rng, SCENE_RADIUS, 4000)
     for room in home.rooms:
         assert shapely.contains_xy(room.polygon, pts[:, 0], pts[:, 1]).sum() > 20, room.name
 
@@ -64,7 +65,7 @@ def test_cabinets_of_both_kinds(home):
 
 def test_every_surface_can_be_approached_within_the_success_radius(home):
     free = home.free_space
-    main = free.sample_free(np.random.default_rng(1), BODY_RADIUS, 20000)
+    main = free.sample_free(np.random.default_rng(1), SCENE_RADIUS, 20000)
     rng = np.random.default_rng(2)
     for s in home.surfaces:
         pts = s.sample(rng, 5)[:, :2]
@@ -76,7 +77,7 @@ def test_every_surface_is_visible_from_some_free_pose(home):
     """A target's middle (10 cm above the surface) is in line of sight of a camera at 0.45,
     1.05 or 1.65 m over some free body position."""
     rng = np.random.default_rng(3)
-    bodies = home.free_space.sample_free(rng, BODY_RADIUS, 300)
+    bodies = home.free_space.sample_free(rng, SCENE_RADIUS, 300)
     cams = np.vstack(
         [np.column_stack([bodies, np.full(len(bodies), h)]) for h in (0.45, 1.05, 1.65)]
     )

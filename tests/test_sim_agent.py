@@ -71,7 +71,7 @@ def test_head_locked_mode_ignores_head_actions(free_space):
 
 
 def test_move_into_a_wall_stops_before_it_and_counts(free_space):
-    radius = AgentConfig().radius
+    radius = AgentConfig().body_radius
     agent = agent_at(free_space, x=1.0)
     blocked_steps = 0
     for _ in range(10):

@@ -135,7 +135,7 @@ def test_collisions_are_counted_and_penalised(room):
         rewards.append(reward)
         counts.append(info["collisions"])
     assert counts[-1] >= 4 and counts == sorted(counts)
-    assert info["state"][0] + env.agent_config.radius < W  # never through the wall
+    assert info["state"][0] + env.agent_config.body_radius < W  # never through the wall
     # r = -0.1 live + 0.1 * clip(-0.1 * n, -3, 0) while the target is out of sight
     for reward, n in zip(rewards, counts, strict=True):
         assert reward == pytest.approx(-0.1 + 0.1 * max(-0.1 * n, -3.0))

@@ -37,10 +37,10 @@ from egoseek.messages import (
     Message,
     Plan,
 )
+from egoseek.sim.dimensions import BODY_RADIUS
 
 MAX_DEPTH_M = 5.0  # DepthImage.depth is z-depth / 5 m (docs/contracts.md, sim/render.py)
 FOV_DEG = 90.0  # the camera's horizontal field of view
-BODY_RADIUS_M = 0.25  # the abstract body's cylinder (sim/agent.py AgentConfig.radius)
 FRUSTUM_M = 0.6  # how far the drawn frustum reaches
 OPTICAL = (-0.5, 0.5, -0.5, 0.5)  # head (x fwd, y left, z up) -> camera (z fwd, x right, y down)
 
@@ -389,7 +389,7 @@ def _body_entity(t, height: float) -> Any:
     cylinder = fm.CylinderPrimitive(
         pose=fm.Pose(position=fm.Vector3(x=0.0, y=0.0, z=height / 2),
                      orientation=fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
-        size=fm.Vector3(x=2 * BODY_RADIUS_M, y=2 * BODY_RADIUS_M, z=height),
+        size=fm.Vector3(x=2 * BODY_RADIUS, y=2 * BODY_RADIUS, z=height),
         bottom_scale=1.0, top_scale=1.0, color=_BLUE,
     )  # fmt: skip
     arrow = fm.ArrowPrimitive(

@@ -122,7 +122,7 @@ def register(commands, bench) -> None:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_guard(topic_info))
 
-    node = commands.add_parser("node", help="list the graph's nodes")
+    node = commands.add_parser("node", help="list the graph's nodes, show a node's parameters")
     node_verbs = node.add_subparsers(dest="verb", metavar="VERB", required=True)
     p = _add(
         node_verbs,
@@ -135,6 +135,15 @@ def register(commands, bench) -> None:
         "--all", action="store_true", help="include hidden nodes (names starting with _)"
     )
     p.set_defaults(func=_guard(node_list))
+    p = _add(
+        node_verbs,
+        "params",
+        "a node module's parameters: type, default, range, doc (no graph needed)",
+        "  egoseek node params camera\n  egoseek node params replanner --json\n",
+    )
+    p.add_argument("name", help="the node module (as a launch file's `node:` names it)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=_node_params)
 
     service = commands.add_parser("service", help="list and call services")
     service_verbs = service.add_subparsers(dest="verb", metavar="VERB", required=True)
@@ -367,6 +376,12 @@ def _rate_text(s: dict) -> str:
 
 
 # -- node, service -------------------------------------------------------------------------
+
+
+def _node_params(args: argparse.Namespace) -> int:
+    from egoseek.node_cli import node_params
+
+    return node_params(args)
 
 
 def node_list(args: argparse.Namespace) -> int:

@@ -19,13 +19,14 @@ import threading
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import zmq
 
 from egoseek.messages import Clock
 
 from .address import parse_hub_address
+from .node_params import read_params
 from .params import NodeConfig, check_param
 from .process import LIVE_NODES, configure_logging, install_signal_handlers
 from .queues import QueuePolicy, default_policy
@@ -39,6 +40,8 @@ from .topics import Publisher, RawCallback, Subscription, send_parts
 HEARTBEAT_PERIOD = 0.25  # s; also how soon a subscriber learns of a new publisher
 # (the hub drops a node after --heartbeat-timeout, 3 s, of silence)
 STATS_PERIOD = 1.0  # s between the counters sent with heartbeats (when they changed)
+
+P = TypeVar("P")  # a node's Params dataclass
 
 
 class Timer:
@@ -159,6 +162,12 @@ class Node:
         if name not in self._params:
             return default
         return check_param(self.name, name, default, self._params[name])
+
+    def params(self, declared: type[P]) -> P:
+        """Every parameter the node declares (a ``Params`` dataclass, runtime/node_params.py),
+        each the launch file's value, type-checked, or its default; a given name ``declared``
+        lacks is a ParamError (a typo would otherwise leave the default in force unseen)."""
+        return read_params(declared, self._params, self.param)
 
     def now(self) -> float:
         """Seconds: wall time, or the last /clock stamp (0.0 before one) with use_sim_time."""
