@@ -222,10 +222,11 @@ def _one_core() -> str:
 def _random_poses(scene, n: int, seed: int):
     import numpy as np
 
+    from egoseek.sim.dimensions import SCENE_RADIUS
     from egoseek.sim.render import camera_pose_from_state
 
     rng = np.random.default_rng(seed)
-    xy = scene.free_space.sample_free(rng, 0.27, n)
+    xy = scene.free_space.sample_free(rng, SCENE_RADIUS, n)
     states = np.column_stack(
         [xy, rng.uniform(-np.pi, np.pi, n), rng.uniform(1.0, 1.8, n),
          rng.uniform(-0.8, 0.4, n), rng.uniform(-1.2, 1.2, n)]

@@ -149,9 +149,9 @@ class LearnedPolicy:
         not, and map obstacles where there are none. ``blocked`` (the replanner's
         bumper: the body has not moved for a few cycles although asked to) keeps the asked move
         instead, so the memory marks the obstacle ahead as the abstract agent's would.
-        ``body_radius`` (metres; a body wider than the abstract agent's 0.25 m, such as
-        fetch's 0.28 m base): the memory's path hint keeps that body's clearance, so it does not
-        lead into gaps only the abstract agent fits through."""
+        ``body_radius`` (metres; a body wider than the abstract agent's ``BODY_RADIUS``, such
+        as fetch's base, ``FetchConfig.body_radius``): the memory's path hint keeps that body's
+        clearance, so it does not lead into gaps only the abstract agent fits through."""
         memory = None
         if self.memory is not None:
             body, state = sensed_state(obs, info, self.source or "(in memory)")
