@@ -10,7 +10,7 @@ Methods, as strings (``parse_method``):
 - ``abstract``: the policy on the abstract model alone (SearchEnv) at the character's camera
   height, the reference the full-body character is compared with;
 - ``abstract:body``: the same with the character's body on the abstract model
-  (``abstract_body``): its footprint radius, its speed limit over one step, no side-steps where
+  (``abstract_body``): its ``body_radius``, its speed limit over one step, no side-steps where
   it cannot make them. What the body costs, apart from what replanning and the generator cost.
   One limit or a few: ``abstract:footprint``, ``abstract:speed``, ``abstract:sidesteps``,
   joined by ``+`` (``abstract:footprint+speed``).

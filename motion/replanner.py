@@ -34,7 +34,7 @@ and renders ``o_{i+1}``. So every executed step is rendered exactly once, and th
 line 17's ``o_M`` at the pose where the body really is.
 
 Collisions of the character: the abstract plan is collision-free for the abstract body (build
-the abstract agent with the character's footprint radius when it is the larger, so the plan is
+the abstract agent with the character's ``body_radius`` when it is the larger, so the plan is
 collision-free for the character's footprint too), but the character deviates from the plan.
 Executed poses (every generated frame when available) are checked against ``clearance``; at the
 first pose whose footprint disc would go deeper into an obstacle the chunk is **truncated**,
@@ -91,7 +91,7 @@ class ReplannerConfig:
     """1-step: head limits of the extrapolation (the abstract body's, sim.agent.AgentConfig)."""
     pan_limits: tuple[float, float] = AgentConfig.pan_limits
     footprint_margin: float = 0.0
-    """Extra clearance (m) beyond the generator's footprint radius before a pose penetrates."""
+    """Extra clearance (m) beyond the generator's ``body_radius`` before a pose penetrates."""
     stuck_cycles: int = 3
     """After this many cycles in a row whose plan asked the body forward or back by at least half
     a step and in which it moved less than ``STILL`` m, the next real observation says
