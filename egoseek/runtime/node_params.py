@@ -65,6 +65,7 @@ def param_infos(cls: type) -> list[ParamInfo]:
             raise TypeError(
                 f"parameter {field.name!r}: default {default!r} is not a {kind.__name__}"
             )
+        default = float(default) if kind is float else default  # the launcher checks by it
         doc = field.metadata.get("doc", "")
         infos.append(
             ParamInfo(field.name, kind.__name__, default, field.metadata.get("range"), doc)
