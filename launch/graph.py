@@ -2,8 +2,8 @@
 
 :func:`load_launch` reads a launch file (and the files it includes), binds its arguments,
 applies substitutions and conditions, and checks every node against its module's declared
-``Params`` (runtime/node_params.py: names, types, ranges) -- all before any process starts. Any mistake raises one :class:`LaunchError` that
-names the file, the line and the fix.
+``Params`` (runtime/node_params.py: names, types, ranges) -- all before any process starts. Any
+mistake raises one :class:`LaunchError` that names the file, the line and the fix.
 """
 
 from __future__ import annotations

@@ -10,8 +10,8 @@ within the step when nothing is in the way (a dead-beat controller: the abstract
 replanner reads is exactly what the agent does); a smaller gain adds the lag of a softer
 controller, and the part of the target not reached carries over to the next step.
 
-Collisions: the body is a vertical cylinder of ``body_radius``; a position is free when the scene's
-footprint clearance (sim/occupancy.py, a 2 cm grid with a distance transform) exceeds
+Collisions: the body is a vertical cylinder of ``body_radius``; a position is free when the
+scene's footprint clearance (sim/occupancy.py, a 2 cm grid with a distance transform) exceeds
 ``body_radius + safety_margin``. A translation is checked at points no farther apart than
 ``check_spacing`` along the straight move; at the first blocked point the body stops at the last
 free point found by bisection (to ``bisect_tolerance``), so it never passes through an obstacle,
