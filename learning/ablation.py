@@ -69,6 +69,12 @@ class ZeroedObservation:
     def reset(self, info: dict | None = None) -> None:
         self.policy.reset(info)
 
+    def reseed(self, episode_seed: int) -> None:
+        """Passed on to the wrapped policy (``RandomPolicy.reseed``)."""
+        reseed = getattr(self.policy, "reseed", None)
+        if callable(reseed):
+            reseed(episode_seed)
+
     def act(self, obs: dict, deterministic: bool = True, info: dict | None = None) -> np.ndarray:
         obs = {k: np.zeros_like(v) if k in self.names else v for k, v in obs.items()}
         if "odometry" in self.names and info is not None and "body" in info:

@@ -47,7 +47,13 @@ class RandomPolicy:
     name = "random"
 
     def __init__(self, seed: int | None = None):
+        self.seed = seed
         self.rng = np.random.default_rng(seed)
+
+    def reseed(self, episode_seed: int) -> None:
+        """Draw this episode's actions from (seed, episode seed): the same actions whichever
+        episodes ran before it (evaluation over Ray workers); unseeded stays unseeded."""
+        self.rng = np.random.default_rng(None if self.seed is None else [self.seed, episode_seed])
 
     def reset(self, info: dict | None = None) -> None:
         pass
@@ -65,6 +71,10 @@ class NoisyPolicy:
         self.inner = inner
         self.random = RandomPolicy(seed)
         self.seen = False
+
+    def reseed(self, episode_seed: int) -> None:
+        """The random actions of this episode from its seed (``RandomPolicy.reseed``)."""
+        self.random.reseed(episode_seed)
 
     def reset(self, info: dict | None = None) -> None:
         self.seen = False

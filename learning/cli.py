@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from .workers import add_worker_arguments, pool_from_args
+
 TRAIN_EXAMPLES = """examples:
   egoseek train --recipe cpu --out runs/cpu                      # the CPU recipe (estimated 1-1.5 h, docs/bench/train.md)
   egoseek train --recipe cpu --out runs/cpu --resume             # continue an interrupted run
@@ -61,10 +63,11 @@ class CliError(Exception):
 def _guarded(fn):
     def run(args: argparse.Namespace) -> int:
         from .policy import PolicyError
+        from .workers import WorkerError
 
         try:
             return fn(args)
-        except (CliError, PolicyError, FileNotFoundError, ValueError) as exc:
+        except (CliError, PolicyError, WorkerError, FileNotFoundError, ValueError) as exc:
             print(f"egoseek {args.command}: {exc}", file=sys.stderr)
             return 2
 
@@ -96,7 +99,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     search.add_argument("--rounds", type=int, help="DAgger rounds (10)")
     search.add_argument("--episodes-per-round", type=int, help="episodes played per round (40)")
     search.add_argument("--updates-per-round", type=int, help="gradient steps per round (800)")
-    search.add_argument("--rl-iterations", type=int, help="PPO iterations after imitation (20; 0: none)")
+    search.add_argument(
+        "--rl-iterations", type=int, help="PPO iterations after imitation (20; 0: none)"
+    )
     search.add_argument("--rl-episodes", type=int, help="episodes per PPO iteration (16)")
     search.add_argument("--homes", dest="train_homes", type=int, help="training homes 0..N-1 (50)")
     search.add_argument("--teacher", choices=("exit", "target"),
@@ -138,6 +143,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     ev.add_argument("--out", help="--table1: output folder for table1.md/.json/.png")
     ev.add_argument("--no-head-policy", help="--table1: the head-locked policy.pt (ablation row)")
     ev.add_argument("--no-progress", action="store_true", help="no progress bars")
+    ev.add_argument("--episodes-out", metavar="FILE",
+                    help="write every episode's result (success, steps, spl, ...) as JSON")  # fmt: skip
+    add_worker_arguments(ev)
     ev.set_defaults(func=_guarded(cmd_eval))
 
     bt = bench.add_parser("train", help="seconds per update of each recipe, env steps per second",
@@ -171,7 +179,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     given = [k for k in (*SEARCH_COUNTS, "teacher") if getattr(args, k) is not None]
     if given:
         flags = ", ".join(_flag(k) for k in given)
-        raise CliError(f"{flags}: only --recipe search takes these (this is --recipe {args.recipe})")
+        raise CliError(
+            f"{flags}: only --recipe search takes these (this is --recipe {args.recipe})"
+        )
     cfg = RECIPES[args.recipe]()
     if args.steps is not None:
         cfg = dataclasses.replace(cfg, total_steps=args.steps)
@@ -235,10 +245,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     policy = zero_inputs(load_policy(args.policy, device=args.device, seed=args.seed),
                          parse_names(args.zero_input))  # fmt: skip
-    summary = evaluate(policy, episodes=args.episodes, camera_height=args.camera_height,
-                       placement=args.placement, split=args.split, scene=args.scene,
-                       seed=args.seed, homes=args.homes, progress=not args.no_progress,
-                       odometry_noise=noise)  # fmt: skip
+    episodes: list[dict] = []
+    with pool_from_args(args, "egoseek eval") as pool:
+        summary = evaluate(policy, episodes=args.episodes, camera_height=args.camera_height,
+                           placement=args.placement, split=args.split, scene=args.scene,
+                           seed=args.seed, homes=args.homes, progress=not args.no_progress,
+                           odometry_noise=noise, episodes_out=episodes, pool=pool)  # fmt: skip
+    if args.episodes_out:
+        Path(args.episodes_out).write_text(json.dumps(episodes, indent=1))
     if args.json:
         print(json.dumps(summary))
     else:
@@ -282,8 +296,10 @@ def _table1(args: argparse.Namespace, noise=None) -> int:
     for name in ("frontier", "planner", "random"):  # planner: the CPU recipe's teacher
         if name != args.policy:
             rows[name] = load_policy(name, seed=args.seed)
-    report = run_table1(rows, args.out, episodes=args.episodes, seed=args.seed, homes=args.homes,
-                        progress=not args.no_progress, odometry_noise=noise)  # fmt: skip
+    with pool_from_args(args, "egoseek eval") as pool:
+        report = run_table1(rows, args.out, episodes=args.episodes, seed=args.seed,
+                            homes=args.homes, progress=not args.no_progress,
+                            odometry_noise=noise, pool=pool)  # fmt: skip
     print(json.dumps(report) if args.json else (Path(args.out) / "table1.md").read_text())
     return 0
 

@@ -79,15 +79,65 @@ def summarise(results: list[EpisodeResult]) -> dict:
     }
 
 
+def play_episode(env, policy, seed: int) -> EpisodeResult:
+    """One evaluation episode from its scenario seed alone: the policy's own randomness (the
+    ``random`` and ``noisy`` baselines) is reseeded from it too, so an episode's result does not
+    depend on which episodes came before it, in this process or in a Ray worker."""
+    reseed = getattr(policy, "reseed", None)
+    if callable(reseed):
+        reseed(seed)
+    return run_episode(env, policy, seed=seed)
+
+
+def scenario_seeds(episodes: int, seed: int = 0) -> list[int]:
+    """The scenario seeds of ``episodes`` episodes of the protocol with seed ``seed``."""
+    return [int(s) for s in np.random.SeedSequence(seed).generate_state(episodes)]
+
+
+@dataclass(frozen=True)
+class Cell:
+    """What one cell's episodes need: built once per process (a Ray worker keeps it)."""
+
+    env: object
+    policy: object
+
+    def close(self) -> None:
+        self.env.close()
+
+
+@dataclass(frozen=True)
+class CellSetup:
+    """Builds a :class:`Cell`: the policy and ``eval_env``'s keywords (picklable, for Ray)."""
+
+    policy: object
+    env_kwargs: dict
+
+    def __call__(self) -> Cell:
+        return Cell(eval_env(self.policy, **self.env_kwargs), self.policy)
+
+
+def play_cell_episode(cell: Cell, seed: int) -> EpisodeResult:
+    """``workers.Batch.play`` for a cell: the one episode function of both paths."""
+    return play_episode(cell.env, cell.policy, seed)
+
+
+def cell_batch(policy, episodes: int, **env_kwargs):
+    """A ``workers.Batch`` of one cell's episodes (``env_kwargs``: ``eval_env``'s)."""
+    from .workers import Batch
+
+    seeds = scenario_seeds(episodes, env_kwargs.get("seed", 0))
+    return Batch(CellSetup(policy, env_kwargs), play_cell_episode, seeds)
+
+
 def evaluate_env(env, policy, episodes: int, seed: int = 0, progress: bool = True,
                  desc: str = "eval", episodes_out: list | None = None) -> dict:  # fmt: skip
     """``episodes`` seeded scenarios of ``env`` with ``policy``; the summary dict."""
     from tqdm import tqdm
 
-    seeds = np.random.SeedSequence(seed).generate_state(episodes)
     results = []
-    for s in tqdm(seeds, desc=desc, disable=not progress, dynamic_ncols=True, leave=False):
-        results.append(run_episode(env, policy, seed=int(s)))
+    for s in tqdm(scenario_seeds(episodes, seed), desc=desc, disable=not progress,
+                  dynamic_ncols=True, leave=False):  # fmt: skip
+        results.append(play_episode(env, policy, s))
     if episodes_out is not None:
         episodes_out.extend(asdict(r) for r in results)
     return summarise(results)
@@ -127,12 +177,26 @@ def eval_env(policy, *, camera_height: float, placement: str, split: str = "trai
 def evaluate(policy, *, episodes: int = 100, camera_height: float = 1.65,
              placement: str = "no-cabinets", split: str = "train", scene=None, seed: int = 0,
              homes: int = 50, progress: bool = True, episodes_out: list | None = None,
-             odometry_noise=None) -> dict:  # fmt: skip
-    """One cell of the protocol; returns the ``eval --json`` dict."""
-    env = eval_env(policy, camera_height=camera_height, placement=placement, split=split, scene=scene,
-                   homes=homes, seed=seed, odometry_noise=odometry_noise)  # fmt: skip
-    try:
-        return evaluate_env(env, policy, episodes, seed=seed, progress=progress,
-                            desc=f"{placement} {camera_height} m", episodes_out=episodes_out)  # fmt: skip
-    finally:
-        env.close()
+             odometry_noise=None, pool=None) -> dict:  # fmt: skip
+    """One cell of the protocol; returns the ``eval --json`` dict. With ``pool`` (a
+    ``workers.Pool``) the episodes are Ray tasks; the results are the same."""
+    from .workers import run_batches
+
+    batch = cell_batch(policy, episodes, camera_height=camera_height, placement=placement,
+                       split=split, scene=scene, homes=homes, seed=seed,
+                       odometry_noise=odometry_noise)  # fmt: skip
+    outcome = run_batches([batch], pool, progress=progress, desc=f"{placement} {camera_height} m")
+    if outcome.rerun:
+        report_rerun(outcome.rerun)
+    if episodes_out is not None:
+        episodes_out.extend(asdict(r) for r in outcome.results[0])
+    return summarise(outcome.results[0])
+
+
+def report_rerun(count: int) -> None:
+    """Say on stderr how many episodes were played again after their worker died."""
+    import sys
+
+    plural = "episode" if count == 1 else "episodes"
+    print(f"egoseek: a Ray worker died; re-ran {count} {plural} elsewhere (results unchanged)",
+          file=sys.stderr)  # fmt: skip

@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .evaluate import HEIGHTS, PLACEMENTS, evaluate
+from .evaluate import HEIGHTS, PLACEMENTS
 
 PAPER = {  # Table 1 of the paper: success, abstract model, one home
     (0.45, "no-cabinets"): 0.50,
@@ -39,20 +39,26 @@ def cells(full: bool) -> list[tuple[str, float, str]]:
 
 
 def run_table1(rows: dict[str, object], out: str | Path, episodes: int = 100, seed: int = 0,
-               homes: int = 50, progress: bool = True, odometry_noise=None) -> dict:  # fmt: skip
+               homes: int = 50, progress: bool = True, odometry_noise=None,
+               pool=None) -> dict:  # fmt: skip
     """Evaluate every row (name -> policy); the first row gets all heights. Writes the files.
-    ``odometry_noise`` (``sim.body_sense.OdometryNoise``): every cell with that noise."""
-    from tqdm import tqdm
+    ``odometry_noise`` (``sim.body_sense.OdometryNoise``): every cell with that noise. With
+    ``pool`` (a ``workers.Pool``) every episode of every cell is a Ray task."""
+    from .evaluate import cell_batch, report_rerun, summarise
+    from .workers import run_batches
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     plan = [(name, cell) for i, name in enumerate(rows) for cell in cells(full=i == 0)]
+    batches = [cell_batch(rows[name], episodes, camera_height=height, placement=placement,
+                          split=split, seed=seed, homes=homes, odometry_noise=odometry_noise)
+               for name, (split, height, placement) in plan]  # fmt: skip
+    outcome = run_batches(batches, pool, progress=progress, desc="table1")
+    if outcome.rerun:
+        report_rerun(outcome.rerun)
     results: dict[str, dict] = {name: {} for name in rows}
-    for name, (split, height, placement) in tqdm(plan, desc="table1", disable=not progress):
-        summary = evaluate(rows[name], episodes=episodes, camera_height=height, placement=placement,
-                           split=split, seed=seed, homes=homes, progress=progress,
-                           odometry_noise=odometry_noise)  # fmt: skip
-        results[name][f"{split} {height:.2f} {placement}"] = summary
+    for (name, (split, height, placement)), episodes_of in zip(plan, outcome.results, strict=True):
+        results[name][f"{split} {height:.2f} {placement}"] = summarise(episodes_of)
     noise = [odometry_noise.xy, odometry_noise.yaw] if odometry_noise is not None else [0.0, 0.0]
     report = {"episodes": episodes, "seed": seed, "homes": homes, "odometry_noise": noise,
               "rows": results,
