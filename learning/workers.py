@@ -126,13 +126,22 @@ def ray_pool(workers: int, address: str | None = None, memory_limit_gb: float | 
         check_address(address)
     ray = import_ray()
     memory = int((memory_limit_gb or DEFAULT_MEMORY_GB) * 1024**3)
-    try:
+    # Ray prints what its raylets report (a worker that died, ...) on stdout; on stderr it
+    # stays out of the command's --json
+    with contextlib.redirect_stdout(sys.stderr), _connected(ray):
         if address is None:
             pool = _start_local(ray, workers, memory, command)
         else:
             pool = _connect(ray, workers, address, command)
         pool.remote = ray.remote(num_cpus=1, max_retries=0)(_play_in_worker)
         yield pool
+
+
+@contextlib.contextmanager
+def _connected(ray) -> Iterator[None]:
+    """``ray.shutdown()`` at the end whatever happens: it stops the Ray this process started."""
+    try:
+        yield
     finally:
         ray.shutdown()
 
@@ -143,9 +152,10 @@ def _start_local(ray, workers: int, memory: int, command: str) -> Pool:
         print(f"{command}: --workers {workers} is more than this machine's {cpus} CPUs: "
               f"{workers} workers will run, sharing them", file=sys.stderr)  # fmt: skip
     store = max(int(memory * OBJECT_STORE_SHARE), 100 * 1024**2)
-    ray.init(num_cpus=workers, object_store_memory=store, _memory=memory - store,
-             include_dashboard=False, log_to_driver=False, logging_level="ERROR",
-             runtime_env={"env_vars": THREAD_ENV})  # fmt: skip
+    # address="local": a Ray of our own even where `ray start` runs one (ray.init would join it)
+    ray.init(address="local", num_cpus=workers, object_store_memory=store,
+             _memory=memory - store, include_dashboard=False, log_to_driver=False,
+             logging_level="ERROR", runtime_env={"env_vars": THREAD_ENV})  # fmt: skip
     return Pool(ray, workers, memory_per_task=(memory - store) // workers)
 
 

@@ -1,0 +1,217 @@
+"""Episodes over Ray workers (learning/workers.py, docs/scale.md): real Ray, real processes.
+
+One two-node Ray cluster on this machine serves the module (`ray start --head --num-cpus 1`
+and a second node joined with `ray start --address`, in a temp dir with free ports, killed
+at the end); the serial results are computed once in this process. Episodes are the random
+baseline in one home: cheap, and its actions come from its own generator, which is what a
+worker must reseed to give the serial results.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import types
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray")  # the `test` extra installs it
+
+from egoseek.learning.evaluate import evaluate  # noqa: E402
+from egoseek.learning.policy import load_policy  # noqa: E402
+from egoseek.learning.workers import WorkerError, check_ray, ray_pool  # noqa: E402
+
+EPISODES = 6
+EVAL = ["eval", "--policy", "random", "--homes", "1", "--episodes", str(EPISODES), "--json",
+        "--no-progress"]  # fmt: skip
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def ray_node(temp: Path, *args: str) -> subprocess.Popen:
+    """One `ray start --block` in its own process group (so all of it can be killed), with
+    every port it opens chosen free, so that it meets no other Ray on this machine."""
+    ports = {flag: str(free_port()) for flag in (
+        "--ray-client-server-port", "--dashboard-agent-listen-port", "--dashboard-agent-grpc-port",
+        "--metrics-export-port", "--runtime-env-agent-port", "--node-manager-port",
+        "--object-manager-port")}  # fmt: skip
+    cmd = ["ray", "start", "--block", "--num-cpus", "1", "--temp-dir", str(temp),
+           "--disable-usage-stats", *args, *(x for kv in ports.items() for x in kv)]  # fmt: skip
+    log = open(temp / f"node-{len(list(temp.glob('node-*')))}.log", "w")  # noqa: SIM115
+    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def wait_for_cpus(address: str, cpus: int) -> None:
+    """Until the cluster at ``address`` has ``cpus`` CPUs (both nodes joined)."""
+    probe = (f"import ray, time\nray.init(address={address!r}, logging_level='ERROR')\n"
+             f"while ray.cluster_resources().get('CPU', 0) < {cpus}: time.sleep(0.2)\n")  # fmt: skip
+    subprocess.run([sys.executable, "-c", probe], check=True, timeout=100, capture_output=True)
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """The address of a two-node Ray cluster (one CPU each) on 127.0.0.1."""
+    temp = Path(tmp_path_factory.mktemp("ray"))
+    port = free_port()
+    address = f"127.0.0.1:{port}"
+    nodes = [ray_node(temp, "--head", "--port", str(port), "--node-ip-address", "127.0.0.1",
+                      "--include-dashboard", "false")]  # fmt: skip
+    try:
+        nodes.append(ray_node(temp, "--address", address))
+        wait_for_cpus(address, 2)
+        yield address
+    finally:
+        for node in nodes:
+            with __import__("contextlib").suppress(ProcessLookupError):
+                os.killpg(node.pid, signal.SIGKILL)
+            node.wait(30)
+
+
+@pytest.fixture(scope="module")
+def serial():
+    """The serial run's episodes (no Ray), as ``--episodes-out`` writes them."""
+    episodes: list[dict] = []
+    evaluate(load_policy("random", seed=0), episodes=EPISODES, homes=1, progress=False,
+             episodes_out=episodes)  # fmt: skip
+    return episodes
+
+
+def egoseek(*args: str, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "egoseek", *args], capture_output=True,
+                          text=True, timeout=300, **kw)  # fmt: skip
+
+
+def processes() -> dict[int, tuple[int, int, str]]:
+    """pid -> (parent, process group, command line) of every process here."""
+    out = {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()
+            cmd = Path(f"/proc/{d}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if stat[0] != "Z":
+            out[int(d)] = (int(stat[1]), int(stat[2]), cmd)
+    return out
+
+
+def descendants(root: int) -> set[int]:
+    procs = processes()
+    found, frontier = set(), {root}
+    while frontier:
+        frontier = {p for p, (parent, _, _) in procs.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+def wait_for_episode_worker(match) -> int:
+    """The pid of a Ray worker playing an episode (its title names the task), among the
+    processes that ``match(pid, pgid)``."""
+    while True:
+        for pid, (_, pgid, cmd) in processes().items():
+            if cmd.startswith("ray::_play_in_worker") and match(pid, pgid):
+                return pid
+        time.sleep(0.05)
+
+
+def test_one_two_three_workers_give_the_serial_episodes(cluster, serial):
+    """In flight at once: 1, 2 or 3 episodes (3 is more than the cluster's 2 CPUs: Ray queues
+    the third), over two nodes; every episode's result is the serial one, bit for bit."""
+    policy = load_policy("random", seed=0)
+    with ray_pool(2, address=cluster) as pool:
+        for workers in (1, 2, 3):
+            pool.workers = workers
+            episodes: list[dict] = []
+            evaluate(policy, episodes=EPISODES, homes=1, progress=False, episodes_out=episodes,
+                     pool=pool)  # fmt: skip
+            assert episodes == serial, f"{workers} workers"
+
+
+def test_cli_over_the_two_node_cluster_warns_and_gives_the_serial_episodes(cluster, serial, tmp_path):
+    out = tmp_path / "episodes.json"
+    run = egoseek(*EVAL, "--workers", "3", "--address", cluster, "--episodes-out", str(out))
+    assert run.returncode == 0, run.stderr
+    assert "--workers 3 but the cluster has 2 CPUs: 2 workers will run" in run.stderr
+    assert json.loads(out.read_text()) == serial
+
+
+def test_a_worker_killed_mid_eval_has_its_episode_rerun(cluster, serial, tmp_path):
+    out = tmp_path / "episodes.json"
+    cmd = [sys.executable, "-m", "egoseek", *EVAL, "--workers", "2", "--address", cluster,
+           "--episodes-out", str(out)]  # fmt: skip
+    cli = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        mine = os.getpgid(cli.pid)
+        victim = wait_for_episode_worker(lambda pid, pgid: pgid != mine)  # the cluster's worker
+        os.kill(victim, signal.SIGKILL)
+        stdout, stderr = cli.communicate(timeout=300)
+    finally:
+        cli.kill()
+    assert cli.returncode == 0, stderr
+    assert "re-ran 1 episode elsewhere" in stderr
+    assert json.loads(out.read_text()) == serial
+    assert json.loads(stdout)["episodes"] == EPISODES, stdout
+
+
+def test_ctrl_c_ends_every_ray_process_the_command_started():
+    cmd = [sys.executable, "-m", "egoseek", "eval", "--policy", "random", "--homes", "1",
+           "--episodes", "200", "--workers", "2", "--no-progress"]  # fmt: skip
+    cli = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for_episode_worker(lambda pid, pgid: pid in descendants(cli.pid))
+        started = descendants(cli.pid)
+        assert any("raylet" in processes().get(p, (0, 0, ""))[2] for p in started)
+        cli.send_signal(signal.SIGINT)
+        cli.communicate(timeout=120)
+    finally:
+        cli.kill()
+    assert cli.returncode == 130
+    left = {p: processes()[p][2][:60] for p in started if p in processes()}
+    assert not left, f"Ray processes left behind: {left}"
+
+
+def test_bad_worker_flags_get_one_line_and_start_nothing():
+    closed = f"127.0.0.1:{free_port()}"  # nothing listens there
+    for args, says in (
+        (["--workers", "0"], "--workers must be 1 or more, got 0"),
+        (["--workers", "2", "--address", closed], f"--address {closed}: no Ray cluster answers"),
+        (["--workers", "2", "--memory-limit", "-1"], "--memory-limit must be a positive"),
+    ):
+        run = egoseek(*EVAL, *args)
+        assert run.returncode == 2, run.stderr
+        lines = run.stderr.strip().splitlines()
+        assert len(lines) == 1 and says in lines[0], run.stderr
+
+
+def test_without_ray_the_command_says_how_to_install_it():
+    code = ("import sys; sys.modules['ray'] = None\nfrom egoseek.cli import main\n"
+            f"sys.exit(main({[*EVAL, '--workers', '2']!r}))")  # fmt: skip
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == [
+        "egoseek eval: --workers above 1 needs Ray, which is not installed: "
+        "pip install 'egoseek[ray]'"
+    ]
+
+
+def test_a_ray_without_what_we_use_is_refused():
+    check_ray(ray)  # the installed one has everything
+    old = types.SimpleNamespace(__version__="2.5.0", **{k: getattr(ray, k) for k in dir(ray)
+                                                        if not k.startswith("_")})  # fmt: skip
+    with pytest.raises(WorkerError, match="Ray 2.5.0 is too old"):
+        check_ray(old)
+    lacking = types.SimpleNamespace(__version__="2.61.0", init=ray.init, remote=ray.remote)
+    with pytest.raises(WorkerError, match="it lacks ray.shutdown"):
+        check_ray(lacking)
