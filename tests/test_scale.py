@@ -23,6 +23,7 @@ import pytest
 
 ray = pytest.importorskip("ray")  # the `test` extra installs it
 
+from egoseek.cli import main  # noqa: E402
 from egoseek.learning.evaluate import evaluate  # noqa: E402
 from egoseek.learning.policy import load_policy  # noqa: E402
 from egoseek.learning.workers import WorkerError, check_ray, ray_pool  # noqa: E402
@@ -139,17 +140,14 @@ def test_one_two_three_workers_give_the_serial_episodes(cluster, serial):
             assert episodes == serial, f"{workers} workers"
 
 
-def test_cli_over_the_two_node_cluster_warns_and_gives_the_serial_episodes(cluster, serial, tmp_path):
+def test_cli_over_the_cluster_reruns_a_killed_workers_episode_and_gives_the_serial_ones(
+    cluster, serial, tmp_path
+):
+    """``--workers 3`` on the two-CPU cluster (a warning: 2 will run); one of the cluster's
+    workers is killed (kill -9) while it plays an episode: that episode is played again
+    elsewhere, the command exits 0, says so, and every episode is the serial one."""
     out = tmp_path / "episodes.json"
-    run = egoseek(*EVAL, "--workers", "3", "--address", cluster, "--episodes-out", str(out))
-    assert run.returncode == 0, run.stderr
-    assert "--workers 3 but the cluster has 2 CPUs: 2 workers will run" in run.stderr
-    assert json.loads(out.read_text()) == serial
-
-
-def test_a_worker_killed_mid_eval_has_its_episode_rerun(cluster, serial, tmp_path):
-    out = tmp_path / "episodes.json"
-    cmd = [sys.executable, "-m", "egoseek", *EVAL, "--workers", "2", "--address", cluster,
+    cmd = [sys.executable, "-m", "egoseek", *EVAL, "--workers", "3", "--address", cluster,
            "--episodes-out", str(out)]  # fmt: skip
     cli = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -160,6 +158,7 @@ def test_a_worker_killed_mid_eval_has_its_episode_rerun(cluster, serial, tmp_pat
     finally:
         cli.kill()
     assert cli.returncode == 0, stderr
+    assert "--workers 3 but the cluster has 2 CPUs: 2 workers will run" in stderr
     assert "re-ran 1 episode elsewhere" in stderr
     assert json.loads(out.read_text()) == serial
     assert json.loads(stdout)["episodes"] == EPISODES, stdout
@@ -182,25 +181,23 @@ def test_ctrl_c_ends_every_ray_process_the_command_started():
     assert not left, f"Ray processes left behind: {left}"
 
 
-def test_bad_worker_flags_get_one_line_and_start_nothing():
+def test_bad_worker_flags_get_one_line_and_start_nothing(capsys):
     closed = f"127.0.0.1:{free_port()}"  # nothing listens there
     for args, says in (
         (["--workers", "0"], "--workers must be 1 or more, got 0"),
         (["--workers", "2", "--address", closed], f"--address {closed}: no Ray cluster answers"),
         (["--workers", "2", "--memory-limit", "-1"], "--memory-limit must be a positive"),
     ):
-        run = egoseek(*EVAL, *args)
-        assert run.returncode == 2, run.stderr
-        lines = run.stderr.strip().splitlines()
-        assert len(lines) == 1 and says in lines[0], run.stderr
+        assert main([*EVAL, *args]) == 2
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1 and says in lines[0], lines
+        assert not ray.is_initialized()
 
 
-def test_without_ray_the_command_says_how_to_install_it():
-    code = ("import sys; sys.modules['ray'] = None\nfrom egoseek.cli import main\n"
-            f"sys.exit(main({[*EVAL, '--workers', '2']!r}))")  # fmt: skip
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert run.returncode == 2
-    assert run.stderr.strip().splitlines() == [
+def test_without_ray_the_command_says_how_to_install_it(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # what `import ray` meets where it is missing
+    assert main([*EVAL, "--workers", "2"]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
         "egoseek eval: --workers above 1 needs Ray, which is not installed: "
         "pip install 'egoseek[ray]'"
     ]
