@@ -52,8 +52,9 @@ class RandomPolicy:
 
     def reseed(self, episode_seed: int) -> None:
         """Draw this episode's actions from (seed, episode seed): the same actions whichever
-        episodes ran before it (evaluation over Ray workers); unseeded stays unseeded."""
-        self.rng = np.random.default_rng(None if self.seed is None else [self.seed, episode_seed])
+        episodes ran before it (evaluation over Ray workers), also for an unseeded policy."""
+        tail = () if self.seed is None else (self.seed,)
+        self.rng = np.random.default_rng([episode_seed, *tail])
 
     def reset(self, info: dict | None = None) -> None:
         pass
@@ -73,8 +74,12 @@ class NoisyPolicy:
         self.seen = False
 
     def reseed(self, episode_seed: int) -> None:
-        """The random actions of this episode from its seed (``RandomPolicy.reseed``)."""
+        """The random actions of this episode from its seed (``RandomPolicy.reseed``), and
+        those of a random ``inner`` (``noisy:random``)."""
         self.random.reseed(episode_seed)
+        reseed = getattr(self.inner, "reseed", None)
+        if callable(reseed):
+            reseed(episode_seed)
 
     def reset(self, info: dict | None = None) -> None:
         self.seen = False

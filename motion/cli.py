@@ -1,4 +1,5 @@
-"""``egoseek eval-fullbody``: the full-body evaluation of section 6.4 (in-process)."""
+"""``egoseek eval-fullbody``: the full-body evaluation of section 6.4 (in this process, or with
+``--workers N`` over Ray workers)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import contextlib
 import json
 import sys
 from pathlib import Path
+
+from egoseek.learning.workers import add_worker_arguments, pool_from_args
 
 EVAL_EXAMPLES = """examples:
   egoseek eval-fullbody --character fetch --M 1,3,5,10 --episodes 50 --json --out results/
@@ -133,6 +136,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     )
     ev.add_argument("--json", action="store_true", help="print the summary as JSON")
     ev.add_argument("--out", help="folder for results.json, table.md, figure7.png")
+    add_worker_arguments(ev)
     ev.set_defaults(func=_guarded(cmd_eval_fullbody))
 
     bm = bench.add_parser(
@@ -166,9 +170,11 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
 
 def _guarded(fn):
     def run(args: argparse.Namespace) -> int:
+        from egoseek.learning.workers import WorkerError
+
         try:
             return fn(args)
-        except CliError as exc:
+        except (CliError, WorkerError) as exc:
             print(f"egoseek: error: {exc}", file=sys.stderr)
             return 2
 
@@ -240,13 +246,17 @@ def cmd_eval_fullbody(args: argparse.Namespace) -> int:
         sidesteps={"yes": True, "no": False}.get(args.sidesteps),  # auto: None
         imagine_with_copies=args.imagine_with_copies,
     )
-    with tqdm(total=run.episodes, desc="eval-fullbody", file=sys.stderr) as bar:
+    with pool_from_args(args, "egoseek eval-fullbody") as pool:
+        if pool is not None:
+            results = run_fullbody(run, generators, policies, pool=pool)
+        else:
+            with tqdm(total=run.episodes, desc="eval-fullbody", file=sys.stderr) as bar:
 
-        def done(label: str) -> None:
-            bar.set_postfix_str(label)
-            bar.update()
+                def done(label: str) -> None:
+                    bar.set_postfix_str(label)
+                    bar.update()
 
-        results = run_fullbody(run, generators, policies, on_episode=done)
+                results = run_fullbody(run, generators, policies, on_episode=done)
     rows = summarise(results)
     if args.out:
         out = Path(args.out)

@@ -52,38 +52,91 @@ def run_fullbody(
     generators: Mapping[str, MotionGenerator],
     policies: Mapping[str, object],
     on_episode: Callable[[str], None] | None = None,
+    pool=None,
 ) -> list[FullBodyResult]:
-    """Run every episode of ``run``; ``on_episode(label)`` is called after each one.
+    """Run every episode of ``run``; ``on_episode(label)`` is called after each one (in this
+    process; with ``pool``, a ``learning.workers.Pool``, every episode is a Ray task and a
+    progress bar counts them instead).
 
     Every method meets the same scenarios (SearchEnv's scene, target and start per seed, at a
     fixed height with no vertical noise) at the character's camera height, so the methods differ
     only in how the body gets there.
     """
-    env = _search_env(run)
-    body_envs = {  # abstract:LIMITS: the abstract model given each character's body (limits)
-        (c, m): _search_env(run, abstract_body(generators[c], limits=body_limits(m.partition(":")[2])))
-        for c in run.characters for m in run.methods if m.startswith("abstract:")
-    }  # fmt: skip
+    from egoseek.learning.evaluate import report_rerun
+    from egoseek.learning.workers import Batch, run_batches
+
+    batches = [
+        Batch(JobSetup(run, c, m, generators[c], policies[run.specs[m][0]]), play_job, run.seeds)
+        for c in run.characters
+        for m in run.methods
+    ]
+    if pool is not None:
+        outcome = run_batches(batches, pool, desc="eval-fullbody")
+        if outcome.rerun:
+            report_rerun(outcome.rerun)
+        return [r for results in outcome.results for r in results]
     results = []
-    for character in run.characters:
-        for method in run.methods:
-            kind, config = run.specs[method]
-            for seed in run.seeds:
-                gen = generators[character]
-                on = body_envs.get((character, method), env)
-                on.camera_height = gen.camera_height  # every method at the character's height
-                if config is None:
-                    result = run_abstract_episode(on, policies[kind], seed, run.max_steps, method)
-                    result.character = character
-                else:
-                    result = run_episode(
-                        on, policies[kind], gen, config, seed, method, run.max_steps,
-                        run.imagine_with_copies, run.sidesteps,
-                    )  # fmt: skip
-                results.append(result)
-                if on_episode is not None:
-                    on_episode(f"{character} {method} seed {seed}")
+    for batch in batches:
+        job = batch.setup()
+        for seed in batch.jobs:
+            results.append(play_job(job, seed))
+            if on_episode is not None:
+                on_episode(f"{job.character} {job.method} seed {seed}")
     return results
+
+
+@dataclass(frozen=True)
+class Job:
+    """One character x method, built: its env, generator, policy and replanner config."""
+
+    character: str
+    method: str
+    env: object
+    generator: MotionGenerator
+    policy: object
+    config: ReplannerConfig | None
+    run: FullBodyRun
+
+    def close(self) -> None:
+        self.env.close()
+
+
+@dataclass(frozen=True)
+class JobSetup:
+    """Builds a :class:`Job` (picklable: a Ray worker builds it once for all its seeds)."""
+
+    run: FullBodyRun
+    character: str
+    method: str
+    generator: MotionGenerator
+    policy: object
+
+    def __call__(self) -> Job:
+        body = None  # abstract:LIMITS: the abstract model given the character's body (limits)
+        if self.method.startswith("abstract:"):
+            limits = body_limits(self.method.partition(":")[2])
+            body = abstract_body(self.generator, limits=limits)
+        env = _search_env(self.run, body)
+        env.camera_height = self.generator.camera_height  # every method at the character's height
+        config = self.run.specs[self.method][1]
+        return Job(self.character, self.method, env, self.generator, self.policy, config, self.run)
+
+
+def play_job(job: Job, seed: int) -> FullBodyResult:
+    """One episode of ``job`` from its scenario seed (the policy's own randomness, the noisy
+    baseline's, reseeded from it): the same whichever episodes ran before it, and where."""
+    reseed = getattr(job.policy, "reseed", None)
+    if callable(reseed):
+        reseed(seed)
+    run = job.run
+    if job.config is None:
+        result = run_abstract_episode(job.env, job.policy, seed, run.max_steps, job.method)
+        result.character = job.character
+        return result
+    return run_episode(
+        job.env, job.policy, job.generator, job.config, seed, job.method, run.max_steps,
+        run.imagine_with_copies, run.sidesteps,
+    )  # fmt: skip
 
 
 def _search_env(run: FullBodyRun, agent_config=None):

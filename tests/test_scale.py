@@ -140,6 +140,25 @@ def test_one_two_three_workers_give_the_serial_episodes(cluster, serial):
             assert episodes == serial, f"{workers} workers"
 
 
+def test_fullbody_episodes_over_the_cluster_are_the_serial_ones(cluster):
+    """eval-fullbody's episodes (Algorithm 1 with fetch, noisy search, the abstract model given
+    fetch's body) as Ray tasks over both nodes: the serial results, episode by episode."""
+    from egoseek.motion.evaluate import parse_method
+    from egoseek.motion.fullbody import FullBodyRun, run_fullbody
+    from egoseek.motion.generators import make_generator
+
+    methods = ("ours:3", "noisy", "abstract:body")
+    run = FullBodyRun(characters=("fetch",), methods=methods,
+                      specs={m: parse_method(m, 10) for m in methods}, seeds=range(1000, 1002),
+                      scene=1000, placement="no-cabinets", max_steps=8)  # fmt: skip
+    generators = {"fetch": make_generator("fetch")}
+    random = load_policy("random", seed=0)
+    policies = {"policy": random, "noisy": load_policy("noisy:random", seed=0)}
+    serial = run_fullbody(run, generators, policies)
+    with ray_pool(2, address=cluster) as pool:
+        assert run_fullbody(run, generators, policies, pool=pool) == serial
+
+
 def test_cli_over_the_cluster_reruns_a_killed_workers_episode_and_gives_the_serial_ones(
     cluster, serial, tmp_path
 ):
