@@ -101,3 +101,57 @@ def _sync(device: str) -> None:
         import torch
 
         torch.cuda.synchronize()
+
+
+def bench_scale(episodes: int = 12, workers: tuple[int, ...] = (1, 2), policy: str = "planner",
+                homes: int = 1, seed: int = 0) -> dict:  # fmt: skip
+    """Evaluation episodes per second in this process (``--workers 1``, the baseline) and over
+    local Ray workers, in one run; Ray's own cost per episode is the time one Ray worker takes
+    over the in-process run, divided by the episodes. Every path is warmed up first (the env
+    built, the home generated, the Ray workers started), so what is timed is steady playing."""
+    import os
+
+    from .evaluate import cell_batch, summarise
+    from .policy import load_policy
+    from .workers import ray_pool, run_batches
+
+    agent = load_policy(policy, seed=seed)
+    cell = {"camera_height": 1.65, "placement": "no-cabinets", "homes": homes}
+    timed = cell_batch(agent, episodes, seed=seed, **cell)
+    load = os.getloadavg()[0]
+    built = timed.setup()
+    timed.play(built, timed.jobs[0])  # warm-up: the home, numba's compilation
+    start = time.perf_counter()
+    serial = [timed.play(built, s) for s in timed.jobs]
+    serial_s = time.perf_counter() - start
+    built.close()
+    rows = [_scale_row("in-process", 1, serial, serial_s)]
+    for n in workers:
+        with ray_pool(n, command="egoseek bench scale") as pool:
+            warm = cell_batch(agent, n, seed=seed + 1, **cell)
+            run_batches([warm], pool, progress=False)  # every worker builds the env once
+            start = time.perf_counter()
+            results = run_batches([timed], pool, progress=False).results[0]
+            rows.append(_scale_row("ray", n, results, time.perf_counter() - start))
+        if results != serial:
+            raise RuntimeError(f"{n} Ray workers gave other episodes than the serial run")
+    ray_1 = next((r for r in rows if r["mode"] == "ray" and r["workers"] == 1), None)
+    ray_2 = next((r for r in rows if r["mode"] == "ray" and r["workers"] == 2), None)
+    return {
+        "results": rows,
+        "speedup_2": round(ray_2["episodes_per_s"] / rows[0]["episodes_per_s"], 3) if ray_2 else None,
+        "ray_overhead_ms_per_episode": round((ray_1["wall_s"] - serial_s) / episodes * 1e3, 1)
+        if ray_1 else None,
+        "policy": policy, "episodes": episodes, "homes": homes,
+        "success_rate": summarise(serial)["success_rate"],
+        "load_average_1m_before": round(load, 2),
+        "load_average_1m_after": round(os.getloadavg()[0], 2),
+    }  # fmt: skip
+
+
+def _scale_row(mode: str, workers: int, results: list, wall_s: float) -> dict:
+    steps = sum(r.steps for r in results)
+    return {"mode": mode, "workers": workers, "wall_s": round(wall_s, 3),
+            "episodes_per_s": round(len(results) / wall_s, 3),
+            "eval_steps_per_s": round(steps / wall_s, 1),
+            "collect_steps_per_s": None}  # fmt: skip

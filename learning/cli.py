@@ -56,6 +56,16 @@ Times a handful of updates of each recipe on a replay filled with real SearchEnv
 env's steps per second with the CPU policy acting, in one run (torch threads as set by --threads)."""
 
 
+SCALE_EXAMPLES = """examples:
+  egoseek bench scale --json     # {"results": [{"mode", "workers", "episodes_per_s", ..}], "speedup_2", ..}
+
+Plays the same seeded episodes (one home, the planner) in this process, then over 1 and 2 local
+Ray workers, after a warm-up of each; checks that every path gave the same episodes. speedup_2:
+2 Ray workers' episodes/s over the in-process run's; ray_overhead_ms_per_episode: what one Ray
+worker adds to an episode. collect_steps_per_s is null: training does not collect over Ray yet.
+Measure on a quiet machine: the JSON carries the load average before and after."""
+
+
 class CliError(Exception):
     """A user error: one line on stderr, exit code 2."""
 
@@ -158,6 +168,14 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     bt.add_argument("--device", default="cpu", help="cpu or cuda")
     bt.add_argument("--json", action="store_true", help="print JSON")
     bt.set_defaults(func=_guarded(cmd_bench_train))
+
+    bs = bench.add_parser("scale", help="eval episodes per second in-process and over Ray workers",
+                          epilog=SCALE_EXAMPLES, formatter_class=fmt)  # fmt: skip
+    bs.add_argument("--episodes", type=int, default=12, help="timed episodes per row (12)")
+    bs.add_argument("--workers", default="1,2", help="Ray worker counts, comma-separated (1,2)")
+    bs.add_argument("--policy", default="planner", help="the policy playing (planner)")
+    bs.add_argument("--json", action="store_true", help="print JSON")
+    bs.set_defaults(func=_guarded(cmd_bench_scale))
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -314,4 +332,18 @@ def cmd_bench_train(args: argparse.Namespace) -> int:
     else:
         for k, v in result.items():
             print(f"{k:>20}  {v}")
+    return 0
+
+
+def cmd_bench_scale(args: argparse.Namespace) -> int:
+    from .bench import bench_scale
+
+    try:
+        workers = tuple(int(w) for w in args.workers.split(",") if w.strip())
+    except ValueError:
+        raise CliError(f"--workers {args.workers!r}: expected counts like 1,2") from None
+    if not workers or min(workers) < 1 or args.episodes < 1:
+        raise CliError("--workers needs counts of 1 or more and --episodes a positive number")
+    result = bench_scale(episodes=args.episodes, workers=workers, policy=args.policy)
+    print(json.dumps(result) if args.json else json.dumps(result, indent=2))
     return 0

@@ -240,7 +240,7 @@ def _run_ray(batches: Sequence[Batch], pool: Pool, bar) -> Outcome:
     died is submitted again (up to :data:`RETRIES` times)."""
     ray = pool.ray
     died = (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError)
-    setups = [[ray.put(b.setup)] for b in batches]  # in a list: the worker gets the ref itself
+    setups = [_shipped(ray, b.setup) for b in batches]
     todo = [(i, j) for i, b in enumerate(batches) for j in range(len(b.jobs))]
     todo.reverse()  # pop() from the end: the first job first
     results: list[list[Any]] = [[None] * len(b.jobs) for b in batches]
@@ -270,19 +270,31 @@ def _run_ray(batches: Sequence[Batch], pool: Pool, bar) -> Outcome:
     return Outcome(results, rerun)
 
 
+def _shipped(ray, setup: Callable[[], Any]) -> tuple[str, list]:
+    """``setup`` in Ray's object store, with a key of its content: a worker that built the same
+    setup before (an earlier call, a benchmark's warm-up) uses what it built. The reference sits
+    in a list so that the task gets the reference, not the object: it fetches it only to build."""
+    import hashlib
+
+    from ray import cloudpickle  # the serialiser Ray ships the setup with
+
+    key = hashlib.sha256(cloudpickle.dumps(setup)).hexdigest()
+    return key, [ray.put(setup)]
+
+
 _BUILT: OrderedDict[str, Any] = OrderedDict()
-"""In a worker process: the setups it built, by object id, the most recent last."""
+"""In a worker process: the setups it built, by content key, the most recent last."""
 
 
-def _play_in_worker(setup_ref: list, play: Callable[[Any, Any], Any], job: Any) -> Any:
+def _play_in_worker(setup: tuple[str, list], play: Callable[[Any, Any], Any], job: Any) -> Any:
     """One episode in a Ray worker, its setup built on first use and kept for the next."""
-    key = setup_ref[0].hex()
+    key, (ref,) = setup
     if key not in _BUILT:
         import ray
         import torch
 
         torch.set_num_threads(1)
-        _BUILT[key] = ray.get(setup_ref[0])()
+        _BUILT[key] = ray.get(ref)()
         while len(_BUILT) > CACHE:
             _close(_BUILT.popitem(last=False)[1])
     _BUILT.move_to_end(key)
