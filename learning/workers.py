@@ -31,7 +31,8 @@ RAY_INSTALL = "pip install 'egoseek[ray]'"
 MIN_RAY = (2, 40)
 """The oldest Ray with everything :func:`import_ray` checks for (tested with 2.61.0)."""
 RAY_NEEDS = ("init", "shutdown", "remote", "put", "get", "wait", "cluster_resources",
-             "exceptions.WorkerCrashedError", "exceptions.NodeDiedError")  # fmt: skip
+             "exceptions.WorkerCrashedError", "exceptions.NodeDiedError",
+             "exceptions.OutOfMemoryError")  # fmt: skip
 """What this module uses of Ray; a Ray without one of them is refused at start."""
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
 """One thread per worker: Ray runs one episode per CPU, more threads would only compete."""
@@ -239,7 +240,8 @@ def _run_ray(batches: Sequence[Batch], pool: Pool, bar) -> Outcome:
     """At most ``pool.workers`` tasks in flight, submitted in batch order; a task whose worker
     died is submitted again (up to :data:`RETRIES` times)."""
     ray = pool.ray
-    died = (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError)
+    e = ray.exceptions  # a worker killed, its node gone, or killed by Ray's memory monitor
+    died = (e.WorkerCrashedError, e.NodeDiedError, e.OutOfMemoryError)
     setups = [_shipped(ray, b.setup) for b in batches]
     todo = [(i, j) for i, b in enumerate(batches) for j in range(len(b.jobs))]
     todo.reverse()  # pop() from the end: the first job first
