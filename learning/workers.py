@@ -293,10 +293,10 @@ def _play_in_worker(setup: tuple[str, list], play: Callable[[Any, Any], Any], jo
     key, (ref,) = setup
     if key not in _BUILT:
         import ray
-        import torch
 
-        torch.set_num_threads(1)
         _BUILT[key] = ray.get(ref)()
+        if "torch" in sys.modules:  # a policy with a network (OMP_NUM_THREADS=1 says it too)
+            sys.modules["torch"].set_num_threads(1)
         while len(_BUILT) > CACHE:
             _close(_BUILT.popitem(last=False)[1])
     _BUILT.move_to_end(key)

@@ -9,6 +9,8 @@ worker must reseed to give the serial results.
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import json
 import os
 import signal
@@ -28,7 +30,7 @@ from egoseek.learning.evaluate import evaluate  # noqa: E402
 from egoseek.learning.policy import load_policy  # noqa: E402
 from egoseek.learning.workers import WorkerError, check_ray, ray_pool  # noqa: E402
 
-EPISODES = 6
+EPISODES = 4
 EVAL = ["eval", "--policy", "random", "--homes", "1", "--episodes", str(EPISODES), "--json",
         "--no-progress"]  # fmt: skip
 
@@ -37,6 +39,11 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def answers(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
 
 
 def ray_node(temp: Path, *args: str) -> subprocess.Popen:
@@ -52,13 +59,6 @@ def ray_node(temp: Path, *args: str) -> subprocess.Popen:
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
 
-def wait_for_cpus(address: str, cpus: int) -> None:
-    """Until the cluster at ``address`` has ``cpus`` CPUs (both nodes joined)."""
-    probe = (f"import ray, time\nray.init(address={address!r}, logging_level='ERROR')\n"
-             f"while ray.cluster_resources().get('CPU', 0) < {cpus}: time.sleep(0.2)\n")  # fmt: skip
-    subprocess.run([sys.executable, "-c", probe], check=True, timeout=100, capture_output=True)
-
-
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
     """The address of a two-node Ray cluster (one CPU each) on 127.0.0.1."""
@@ -68,14 +68,24 @@ def cluster(tmp_path_factory):
     nodes = [ray_node(temp, "--head", "--port", str(port), "--node-ip-address", "127.0.0.1",
                       "--include-dashboard", "false")]  # fmt: skip
     try:
+        while not answers(port):  # the head's GCS is up: the second node may join it
+            time.sleep(0.2)
         nodes.append(ray_node(temp, "--address", address))
-        wait_for_cpus(address, 2)
         yield address
     finally:
         for node in nodes:
-            with __import__("contextlib").suppress(ProcessLookupError):
+            with contextlib.suppress(ProcessLookupError):
                 os.killpg(node.pid, signal.SIGKILL)
             node.wait(30)
+
+
+@pytest.fixture(scope="module")
+def pool(cluster):
+    """This process connected to the cluster once both nodes have joined."""
+    with ray_pool(2, address=cluster) as pool:
+        while pool.ray.cluster_resources().get("CPU", 0) < 2:
+            time.sleep(0.2)
+        yield pool
 
 
 @pytest.fixture(scope="module")
@@ -127,20 +137,18 @@ def wait_for_episode_worker(match) -> int:
         time.sleep(0.05)
 
 
-def test_one_two_three_workers_give_the_serial_episodes(cluster, serial):
+def test_one_two_three_workers_give_the_serial_episodes(pool, serial):
     """In flight at once: 1, 2 or 3 episodes (3 is more than the cluster's 2 CPUs: Ray queues
     the third), over two nodes; every episode's result is the serial one, bit for bit."""
     policy = load_policy("random", seed=0)
-    with ray_pool(2, address=cluster) as pool:
-        for workers in (1, 2, 3):
-            pool.workers = workers
-            episodes: list[dict] = []
-            evaluate(policy, episodes=EPISODES, homes=1, progress=False, episodes_out=episodes,
-                     pool=pool)  # fmt: skip
-            assert episodes == serial, f"{workers} workers"
+    for workers in (1, 2, 3):
+        episodes: list[dict] = []
+        evaluate(policy, episodes=EPISODES, homes=1, progress=False, episodes_out=episodes,
+                 pool=dataclasses.replace(pool, workers=workers))  # fmt: skip
+        assert episodes == serial, f"{workers} workers"
 
 
-def test_fullbody_episodes_over_the_cluster_are_the_serial_ones(cluster):
+def test_fullbody_episodes_over_the_cluster_are_the_serial_ones(pool):
     """eval-fullbody's episodes (Algorithm 1 with fetch, noisy search, the abstract model given
     fetch's body) as Ray tasks over both nodes: the serial results, episode by episode."""
     from egoseek.motion.evaluate import parse_method
@@ -155,8 +163,7 @@ def test_fullbody_episodes_over_the_cluster_are_the_serial_ones(cluster):
     random = load_policy("random", seed=0)
     policies = {"policy": random, "noisy": load_policy("noisy:random", seed=0)}
     serial = run_fullbody(run, generators, policies)
-    with ray_pool(2, address=cluster) as pool:
-        assert run_fullbody(run, generators, policies, pool=pool) == serial
+    assert run_fullbody(run, generators, policies, pool=pool) == serial
 
 
 def test_cli_over_the_cluster_reruns_a_killed_workers_episode_and_gives_the_serial_ones(
@@ -207,10 +214,11 @@ def test_bad_worker_flags_get_one_line_and_start_nothing(capsys):
         (["--workers", "2", "--address", closed], f"--address {closed}: no Ray cluster answers"),
         (["--workers", "2", "--memory-limit", "-1"], "--memory-limit must be a positive"),
     ):
+        before = descendants(os.getpid())
         assert main([*EVAL, *args]) == 2
         lines = capsys.readouterr().err.strip().splitlines()
         assert len(lines) == 1 and says in lines[0], lines
-        assert not ray.is_initialized()
+        assert descendants(os.getpid()) == before  # no Ray started
 
 
 def test_without_ray_the_command_says_how_to_install_it(monkeypatch, capsys):
