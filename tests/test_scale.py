@@ -169,13 +169,15 @@ def test_fullbody_episodes_over_the_cluster_are_the_serial_ones(pool):
 def test_cli_over_the_cluster_reruns_a_killed_workers_episode_and_gives_the_serial_ones(
     cluster, serial, tmp_path
 ):
-    """``--workers 3`` on the two-CPU cluster (a warning: 2 will run); one of the cluster's
-    workers is killed (kill -9) while it plays an episode: that episode is played again
-    elsewhere, the command exits 0, says so, and every episode is the serial one."""
+    """``--workers 3 --address auto`` on the two-CPU cluster (a warning: 2 will run); one of
+    the cluster's workers is killed (kill -9) while it plays an episode: that episode is played
+    again elsewhere, the command exits 0, says so, and every episode is the serial one."""
     out = tmp_path / "episodes.json"
-    cmd = [sys.executable, "-m", "egoseek", *EVAL, "--workers", "3", "--address", cluster,
+    cmd = [sys.executable, "-m", "egoseek", *EVAL, "--workers", "3", "--address", "auto",
            "--episodes-out", str(out)]  # fmt: skip
-    cli = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    env = {**os.environ, "RAY_ADDRESS": cluster}  # what `auto` finds first, as in Ray
+    cli = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           env=env)  # fmt: skip
     try:
         mine = os.getpgid(cli.pid)
         victim = wait_for_episode_worker(lambda pid, pgid: pgid != mine)  # the cluster's worker
