@@ -241,3 +241,12 @@ def test_a_ray_without_what_we_use_is_refused():
     lacking = types.SimpleNamespace(__version__="2.61.0", init=ray.init, remote=ray.remote)
     with pytest.raises(WorkerError, match="it lacks ray.shutdown"):
         check_ray(lacking)
+
+
+def test_one_worker_plays_in_this_process_without_importing_ray():
+    code = ("import json, sys\nfrom egoseek.cli import main\n"
+            f"assert main({[*EVAL, '--episodes', '1', '--workers', '1']!r}) == 0\n"
+            "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] == 'ray')))")  # fmt: skip
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout.splitlines()[-1]) == []
