@@ -51,6 +51,7 @@ def make_env(cfg: Config, seed: int, head_enabled: bool = True, **overrides):
         randomize_height=True,
         head_enabled=head_enabled,
         seed=seed,
+        max_steps=cfg.max_steps,
     )
     kwargs.update(overrides)
     return SearchEnv(**kwargs)
@@ -130,7 +131,9 @@ class Trainer:
         import torch
 
         state = load_checkpoint(self.out / CHECKPOINT, map_location=self.agent.device)
-        saved = {k: v for k, v in state["config"].items() if k != "total_steps"}
+        # through from_dict: a field added since the run began takes its default
+        saved = {k: v for k, v in Config.from_dict(state["config"]).to_dict().items()
+                 if k != "total_steps"}  # fmt: skip
         if saved != {k: v for k, v in self.cfg.to_dict().items() if k != "total_steps"}:
             raise ValueError(
                 f"{self.out / CHECKPOINT} was trained with another recipe; resume with the same "
