@@ -40,6 +40,7 @@ DEFAULT_MEMORY_GB = 16.0
 """``--memory-limit``'s default: what Ray may use on this machine in all (fits a 24 GB one)."""
 OBJECT_STORE_SHARE = 0.125  # of the memory limit; the weights and results are a few MB
 ADDRESS_TIMEOUT_S = 10.0
+GRPC_TIMEOUT_S = 5.0
 RETRIES = 3
 """How many times one episode is sent again after its worker died."""
 CACHE = 2
@@ -194,6 +195,22 @@ def check_address(address: str) -> None:
     except OSError as exc:
         raise WorkerError(f"--address {address}: no Ray cluster answers at {host}:{port} "
                           f"({exc.strerror or exc}); is `ray start --head` running there?") from None  # fmt: skip
+    if not _speaks_grpc(f"{host}:{port}"):
+        raise WorkerError(f"--address {address}: {host}:{port} answers but is no Ray cluster (Ray's "
+                          "GCS speaks gRPC); give the address `ray start --head` prints")  # fmt: skip
+
+
+def _speaks_grpc(target: str) -> bool:
+    """Whether a gRPC server answers at ``target`` within :data:`GRPC_TIMEOUT_S`: a port of
+    something else would keep ``ray.init`` retrying for minutes."""
+    import grpc  # with Ray's `ray` extra (and tensorboard)
+
+    with grpc.insecure_channel(target) as channel:
+        try:
+            grpc.channel_ready_future(channel).result(timeout=GRPC_TIMEOUT_S)
+        except grpc.FutureTimeoutError:
+            return False
+    return True
 
 
 def _current_cluster() -> str | None:

@@ -211,9 +211,12 @@ def test_ctrl_c_ends_every_ray_process_the_command_started():
 
 def test_bad_worker_flags_get_one_line_and_start_nothing(capsys):
     closed = f"127.0.0.1:{free_port()}"  # nothing listens there
+    other = socket.create_server(("127.0.0.1", 0))  # something listens, but it is no Ray
+    other_at = f"127.0.0.1:{other.getsockname()[1]}"
     for args, says in (
         (["--workers", "0"], "--workers must be 1 or more, got 0"),
         (["--workers", "2", "--address", closed], f"--address {closed}: no Ray cluster answers"),
+        (["--workers", "2", "--address", other_at], f"{other_at} answers but is no Ray cluster"),
         (["--workers", "2", "--memory-limit", "-1"], "--memory-limit must be a positive"),
     ):
         before = descendants(os.getpid())
@@ -221,6 +224,7 @@ def test_bad_worker_flags_get_one_line_and_start_nothing(capsys):
         lines = capsys.readouterr().err.strip().splitlines()
         assert len(lines) == 1 and says in lines[0], lines
         assert descendants(os.getpid()) == before  # no Ray started
+    other.close()
 
 
 def test_without_ray_the_command_says_how_to_install_it(monkeypatch, capsys):
