@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -109,12 +110,16 @@ def _sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
-def bench_scale(episodes: int = 12, workers: tuple[int, ...] = (1, 2), policy: str = "planner",
-                homes: int = 1, seed: int = 0) -> dict:  # fmt: skip
-    """Evaluation episodes per second in this process (``--workers 1``, the baseline) and over
-    local Ray workers, in one run; Ray's own cost per episode is the time one Ray worker takes
-    over the in-process run, divided by the episodes. Every path is warmed up first (the env
-    built, the home generated, the Ray workers started), so what is timed is steady playing."""
+def bench_scale(episodes: int = 6, workers: tuple[int, ...] = (1, 2), policy: str = "planner",
+                homes: int = 1, seed: int = 0, rounds: int = 3) -> dict:  # fmt: skip
+    """Evaluation episodes per second in this process (``--workers 1``, the baseline) and with
+    1, 2, ... episodes in flight on one local Ray of ``max(workers)`` CPUs, in one run.
+
+    The modes take turns, ``rounds`` times, and each keeps its fastest round: a machine shared
+    with other work slows some rounds, and taking turns spreads that over every mode. Every mode
+    is warmed up first (the env built, the home generated, the Ray workers started), so what is
+    timed is steady playing, and every round must give the serial episodes. Ray's own cost per
+    episode is the time of one episode in flight over the in-process time."""
     import os
 
     from .evaluate import cell_batch, summarise
@@ -127,37 +132,38 @@ def bench_scale(episodes: int = 12, workers: tuple[int, ...] = (1, 2), policy: s
     load = os.getloadavg()[0]
     built = timed.setup()
     timed.play(built, timed.jobs[0])  # warm-up: the home, numba's compilation
-    start = time.perf_counter()
-    serial = [timed.play(built, s) for s in timed.jobs]
-    serial_s = time.perf_counter() - start
-    built.close()
-    rows = [_scale_row("in-process", 1, serial, serial_s)]
-    for n in workers:
-        with ray_pool(n, command="egoseek bench scale") as pool:
-            warm = cell_batch(agent, n, seed=seed + 1, **cell)
-            run_batches([warm], pool, progress=False)  # every worker builds the env once
+    best = {"in-process": float("inf"), **{n: float("inf") for n in workers}}
+    with ray_pool(max(workers), command="egoseek bench scale") as pool:
+        warm = cell_batch(agent, max(workers), seed=seed + 1, **cell)
+        run_batches([warm], pool, progress=False)  # every worker builds the env once
+        for _ in range(rounds):
             start = time.perf_counter()
-            results = run_batches([timed], pool, progress=False).results[0]
-            rows.append(_scale_row("ray", n, results, time.perf_counter() - start))
-        if results != serial:
-            raise RuntimeError(f"{n} Ray workers gave other episodes than the serial run")
-    ray_1 = next((r for r in rows if r["mode"] == "ray" and r["workers"] == 1), None)
-    ray_2 = next((r for r in rows if r["mode"] == "ray" and r["workers"] == 2), None)
+            serial = [timed.play(built, s) for s in timed.jobs]
+            best["in-process"] = min(best["in-process"], time.perf_counter() - start)
+            for n in workers:
+                start = time.perf_counter()
+                outcome = run_batches([timed], dataclasses.replace(pool, workers=n), progress=False)
+                best[n] = min(best[n], time.perf_counter() - start)
+                if outcome.results[0] != serial:
+                    raise RuntimeError(f"{n} Ray workers gave other episodes than the serial run")
+    built.close()
+    steps = sum(r.steps for r in serial)
+    rows = [_scale_row(mode, steps, episodes, wall) for mode, wall in best.items()]
     return {
         "results": rows,
-        "speedup_2": round(ray_2["episodes_per_s"] / rows[0]["episodes_per_s"], 3) if ray_2 else None,
-        "ray_overhead_ms_per_episode": round((ray_1["wall_s"] - serial_s) / episodes * 1e3, 1)
-        if ray_1 else None,
-        "policy": policy, "episodes": episodes, "homes": homes,
+        "speedup_2": round(best["in-process"] / best[2], 3) if 2 in best else None,
+        "ray_overhead_ms_per_episode": round((best[1] - best["in-process"]) / episodes * 1e3, 1)
+        if 1 in best else None,
+        "policy": policy, "episodes": episodes, "rounds": rounds, "homes": homes,
         "success_rate": summarise(serial)["success_rate"],
         "load_average_1m_before": round(load, 2),
         "load_average_1m_after": round(os.getloadavg()[0], 2),
     }  # fmt: skip
 
 
-def _scale_row(mode: str, workers: int, results: list, wall_s: float) -> dict:
-    steps = sum(r.steps for r in results)
-    return {"mode": mode, "workers": workers, "wall_s": round(wall_s, 3),
-            "episodes_per_s": round(len(results) / wall_s, 3),
+def _scale_row(mode, steps: int, episodes: int, wall_s: float) -> dict:
+    in_process = mode == "in-process"
+    return {"workers": 1 if in_process else mode, "ray": not in_process,
+            "wall_s": round(wall_s, 3), "episodes_per_s": round(episodes / wall_s, 3),
             "eval_steps_per_s": round(steps / wall_s, 1),
             "collect_steps_per_s": None}  # fmt: skip

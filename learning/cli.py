@@ -57,12 +57,13 @@ env's steps per second with the CPU policy acting, in one run (torch threads as 
 
 
 SCALE_EXAMPLES = """examples:
-  egoseek bench scale --json     # {"results": [{"mode", "workers", "episodes_per_s", ..}], "speedup_2", ..}
+  egoseek bench scale --json     # {"results": [{"workers", "ray", "episodes_per_s", ..}], "speedup_2", ..}
 
-Plays the same seeded episodes (one home, the planner) in this process, then over 1 and 2 local
-Ray workers, after a warm-up of each; checks that every path gave the same episodes. speedup_2:
-2 Ray workers' episodes/s over the in-process run's; ray_overhead_ms_per_episode: what one Ray
-worker adds to an episode. collect_steps_per_s is null: training does not collect over Ray yet.
+Plays the same seeded episodes (one home, the planner) in this process and with 1 and 2 episodes
+in flight on a local Ray of 2 workers, the modes taking turns for --rounds rounds, each keeping
+its fastest; every round must give the serial episodes. speedup_2: 2 workers' episodes/s over
+the in-process run's; ray_overhead_ms_per_episode: what Ray adds to an episode (1 in flight
+against in-process). collect_steps_per_s is null: training does not collect over Ray yet.
 Measure on a quiet machine: the JSON carries the load average before and after."""
 
 
@@ -171,7 +172,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
 
     bs = bench.add_parser("scale", help="eval episodes per second in-process and over Ray workers",
                           epilog=SCALE_EXAMPLES, formatter_class=fmt)  # fmt: skip
-    bs.add_argument("--episodes", type=int, default=12, help="timed episodes per row (12)")
+    bs.add_argument("--episodes", type=int, default=6, help="timed episodes per round (6)")
+    bs.add_argument("--rounds", type=int, default=3, help="rounds; each mode keeps its fastest (3)")
     bs.add_argument("--workers", default="1,2", help="Ray worker counts, comma-separated (1,2)")
     bs.add_argument("--policy", default="planner", help="the policy playing (planner)")
     bs.add_argument("--json", action="store_true", help="print JSON")
@@ -342,8 +344,11 @@ def cmd_bench_scale(args: argparse.Namespace) -> int:
         workers = tuple(int(w) for w in args.workers.split(",") if w.strip())
     except ValueError:
         raise CliError(f"--workers {args.workers!r}: expected counts like 1,2") from None
-    if not workers or min(workers) < 1 or args.episodes < 1:
-        raise CliError("--workers needs counts of 1 or more and --episodes a positive number")
-    result = bench_scale(episodes=args.episodes, workers=workers, policy=args.policy)
+    if not workers or min(workers) < 1 or args.episodes < 1 or args.rounds < 1:
+        raise CliError(
+            "--workers needs counts of 1 or more, --episodes and --rounds positive numbers"
+        )
+    result = bench_scale(episodes=args.episodes, workers=workers, policy=args.policy,
+                         rounds=args.rounds)  # fmt: skip
     print(json.dumps(result) if args.json else json.dumps(result, indent=2))
     return 0
