@@ -201,16 +201,26 @@ def check_address(address: str) -> None:
 
 
 def _speaks_grpc(target: str) -> bool:
-    """Whether a gRPC server answers at ``target`` within :data:`GRPC_TIMEOUT_S`: a port of
-    something else would keep ``ray.init`` retrying for minutes."""
+    """Whether a gRPC server answers at ``target`` (within :data:`GRPC_TIMEOUT_S`; a peer that
+    drops the handshake fails at once): a port of something else would keep ``ray.init``
+    retrying for minutes."""
+    import threading
+
     import grpc  # with Ray's `ray` extra (and tensorboard)
 
+    settled, states = threading.Event(), []
+    final = (grpc.ChannelConnectivity.READY, grpc.ChannelConnectivity.TRANSIENT_FAILURE)
+
+    def seen(state) -> None:
+        if state in final:
+            states.append(state)
+            settled.set()
+
     with grpc.insecure_channel(target) as channel:
-        try:
-            grpc.channel_ready_future(channel).result(timeout=GRPC_TIMEOUT_S)
-        except grpc.FutureTimeoutError:
-            return False
-    return True
+        channel.subscribe(seen, try_to_connect=True)
+        settled.wait(GRPC_TIMEOUT_S)
+        channel.unsubscribe(seen)
+    return bool(states) and states[0] == grpc.ChannelConnectivity.READY
 
 
 def _current_cluster() -> str | None:

@@ -17,6 +17,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import types
 from pathlib import Path
@@ -209,10 +210,18 @@ def test_ctrl_c_ends_every_ray_process_the_command_started():
     assert not left, f"Ray processes left behind: {left}"
 
 
+def hang_up(server: socket.socket) -> None:
+    """Accept every connection and close it at once, until ``server`` is closed."""
+    with contextlib.suppress(OSError):
+        while True:
+            server.accept()[0].close()
+
+
 def test_bad_worker_flags_get_one_line_and_start_nothing(capsys):
     closed = f"127.0.0.1:{free_port()}"  # nothing listens there
-    other = socket.create_server(("127.0.0.1", 0))  # something listens, but it is no Ray
+    other = socket.create_server(("127.0.0.1", 0))  # a service that is no Ray: it hangs up
     other_at = f"127.0.0.1:{other.getsockname()[1]}"
+    threading.Thread(target=hang_up, args=(other,), daemon=True).start()
     for args, says in (
         (["--workers", "0"], "--workers must be 1 or more, got 0"),
         (["--workers", "2", "--address", closed], f"--address {closed}: no Ray cluster answers"),
