@@ -22,7 +22,7 @@ COMMAND_MODULES = (
     "egoseek.scene_cli",  # scene show|export|info, bench scene
     "egoseek.sim_cli",  # render, bench render|env
     "egoseek.hardware.cli",  # servo-emulator, servo, bench servo
-    "egoseek.learning.cli",  # train, eval, bench train
+    "egoseek.learning.cli",  # train, eval, bench train|scale
     "egoseek.motion.cli",  # demo, eval-fullbody, bench pipeline
 )
 

@@ -1,4 +1,5 @@
-"""``egoseek bench train``: update cost of each recipe and env throughput, measured in one run."""
+"""``egoseek bench train`` (update cost of each recipe, env throughput) and ``egoseek bench scale``
+(episodes per second in-process and over Ray workers), each measured against a baseline in one run."""
 
 from __future__ import annotations
 

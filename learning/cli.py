@@ -1,4 +1,4 @@
-"""``egoseek train``, ``egoseek eval`` and ``egoseek bench train``."""
+"""``egoseek train``, ``egoseek eval``, ``egoseek bench train`` and ``egoseek bench scale``."""
 
 from __future__ import annotations
 
