@@ -30,8 +30,12 @@ EVAL_EXAMPLES = """examples:
 
   egoseek eval --policy default --zero-input hint --json          # an input ablation
   egoseek eval --policy planner --odometry-noise 0.02,0.02 --json # noisy odometry
+  egoseek eval --policy default --episodes 100 --workers 2 --json # over 2 local Ray workers
+  egoseek eval --table1 --workers 8 --address auto --out results/ # over a `ray start` cluster
 
 --json prints {"success_rate", "spl", "mean_steps", "collisions_per_episode", "episodes"}.
+--workers N plays the episodes on N Ray workers (pip install 'egoseek[ray]'), with the same
+results episode by episode as --workers 1, which plays them in this process (docs/scale.md).
 
 --zero-input NAME[,NAME] zeroes inputs while everything else runs unchanged. A trained policy
 zeroes inputs of its network (its map and memory are still built from the real frames):
