@@ -29,7 +29,8 @@ from typing import Any
 
 RAY_INSTALL = "pip install 'egoseek[ray]'"
 MIN_RAY = (2, 40)
-"""The oldest Ray with everything :func:`import_ray` checks for (tested with 2.61.0)."""
+"""The oldest Ray accepted (with everything of :data:`RAY_NEEDS`); the `ray` extra pins the one
+the tests run with, 2.61.0."""
 RAY_NEEDS = ("init", "shutdown", "remote", "put", "get", "wait", "cluster_resources",
              "exceptions.WorkerCrashedError", "exceptions.NodeDiedError",
              "exceptions.OutOfMemoryError")  # fmt: skip
