@@ -49,7 +49,14 @@ class RandomPolicy:
     name = "random"
 
     def __init__(self, seed: int | None = None):
+        self.seed = seed
         self.rng = np.random.default_rng(seed)
+
+    def reseed(self, episode_seed: int) -> None:
+        """Draw this episode's actions from (seed, episode seed): the same actions whichever
+        episodes ran before it (evaluation over Ray workers), also for an unseeded policy."""
+        tail = () if self.seed is None else (self.seed,)
+        self.rng = np.random.default_rng([episode_seed, *tail])
 
     def reset(self, info: dict | None = None) -> None:
         pass
@@ -67,6 +74,14 @@ class NoisyPolicy:
         self.inner = inner
         self.random = RandomPolicy(seed)
         self.seen = False
+
+    def reseed(self, episode_seed: int) -> None:
+        """The random actions of this episode from its seed (``RandomPolicy.reseed``), and
+        those of a random ``inner`` (``noisy:random``)."""
+        self.random.reseed(episode_seed)
+        reseed = getattr(self.inner, "reseed", None)
+        if callable(reseed):
+            reseed(episode_seed)
 
     def reset(self, info: dict | None = None) -> None:
         self.seen = False

@@ -1,4 +1,4 @@
-"""``egoseek train``, ``egoseek eval`` and ``egoseek bench train``."""
+"""``egoseek train``, ``egoseek eval``, ``egoseek bench train`` and ``egoseek bench scale``."""
 
 from __future__ import annotations
 
@@ -6,6 +6,8 @@ import argparse
 import json
 import sys
 from pathlib import Path
+
+from .workers import add_worker_arguments, pool_from_args
 
 TRAIN_EXAMPLES = """examples:
   egoseek train --recipe cpu --out runs/cpu                      # the CPU recipe (estimated 1-1.5 h, docs/bench/train.md)
@@ -28,8 +30,12 @@ EVAL_EXAMPLES = """examples:
 
   egoseek eval --policy default --zero-input hint --json          # an input ablation
   egoseek eval --policy planner --odometry-noise 0.02,0.02 --json # noisy odometry
+  egoseek eval --policy default --episodes 100 --workers 2 --json # over 2 local Ray workers
+  egoseek eval --table1 --workers 8 --address auto --out results/ # over a `ray start` cluster
 
 --json prints {"success_rate", "spl", "mean_steps", "collisions_per_episode", "episodes"}.
+--workers N plays the episodes on N Ray workers (pip install 'egoseek[ray]'), with the same
+results episode by episode as --workers 1, which plays them in this process (docs/scale.md).
 
 --zero-input NAME[,NAME] zeroes inputs while everything else runs unchanged. A trained policy
 zeroes inputs of its network (its map and memory are still built from the real frames):
@@ -54,6 +60,17 @@ Times a handful of updates of each recipe on a replay filled with real SearchEnv
 env's steps per second with the CPU policy acting, in one run (torch threads as set by --threads)."""
 
 
+SCALE_EXAMPLES = """examples:
+  egoseek bench scale --json     # {"results": [{"workers", "ray", "episodes_per_s", ..}], "speedup_2", ..}
+
+Plays the same seeded episodes (one home, the planner) in this process and with 1 and 2 episodes
+in flight on a local Ray of 2 workers, the modes taking turns for --rounds rounds, each keeping
+its fastest; every round must give the serial episodes. speedup_2: 2 workers' episodes/s over
+the in-process run's; ray_overhead_ms_per_episode: what Ray adds to an episode (1 in flight
+against in-process). collect_steps_per_s is null: training does not collect over Ray yet.
+Measure on a quiet machine: the JSON carries the load average before and after."""
+
+
 class CliError(Exception):
     """A user error: one line on stderr, exit code 2."""
 
@@ -61,10 +78,11 @@ class CliError(Exception):
 def _guarded(fn):
     def run(args: argparse.Namespace) -> int:
         from .policy import PolicyError
+        from .workers import WorkerError
 
         try:
             return fn(args)
-        except (CliError, PolicyError, FileNotFoundError, ValueError) as exc:
+        except (CliError, PolicyError, WorkerError, FileNotFoundError, ValueError) as exc:
             print(f"egoseek {args.command}: {exc}", file=sys.stderr)
             return 2
 
@@ -96,7 +114,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     search.add_argument("--rounds", type=int, help="DAgger rounds (10)")
     search.add_argument("--episodes-per-round", type=int, help="episodes played per round (40)")
     search.add_argument("--updates-per-round", type=int, help="gradient steps per round (800)")
-    search.add_argument("--rl-iterations", type=int, help="PPO iterations after imitation (20; 0: none)")
+    search.add_argument(
+        "--rl-iterations", type=int, help="PPO iterations after imitation (20; 0: none)"
+    )
     search.add_argument("--rl-episodes", type=int, help="episodes per PPO iteration (16)")
     search.add_argument("--homes", dest="train_homes", type=int, help="training homes 0..N-1 (50)")
     search.add_argument("--teacher", choices=("exit", "target"),
@@ -138,6 +158,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     ev.add_argument("--out", help="--table1: output folder for table1.md/.json/.png")
     ev.add_argument("--no-head-policy", help="--table1: the head-locked policy.pt (ablation row)")
     ev.add_argument("--no-progress", action="store_true", help="no progress bars")
+    ev.add_argument("--episodes-out", metavar="FILE",
+                    help="write every episode's result (success, steps, spl, ...) as JSON")  # fmt: skip
+    add_worker_arguments(ev)
     ev.set_defaults(func=_guarded(cmd_eval))
 
     bt = bench.add_parser("train", help="seconds per update of each recipe, env steps per second",
@@ -150,6 +173,15 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     bt.add_argument("--device", default="cpu", help="cpu or cuda")
     bt.add_argument("--json", action="store_true", help="print JSON")
     bt.set_defaults(func=_guarded(cmd_bench_train))
+
+    bs = bench.add_parser("scale", help="eval episodes per second in-process and over Ray workers",
+                          epilog=SCALE_EXAMPLES, formatter_class=fmt)  # fmt: skip
+    bs.add_argument("--episodes", type=int, default=6, help="timed episodes per round (6)")
+    bs.add_argument("--rounds", type=int, default=3, help="rounds; each mode keeps its fastest (3)")
+    bs.add_argument("--workers", default="1,2", help="Ray worker counts, comma-separated (1,2)")
+    bs.add_argument("--policy", default="planner", help="the policy playing (planner)")
+    bs.add_argument("--json", action="store_true", help="print JSON")
+    bs.set_defaults(func=_guarded(cmd_bench_scale))
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -171,7 +203,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     given = [k for k in (*SEARCH_COUNTS, "teacher") if getattr(args, k) is not None]
     if given:
         flags = ", ".join(_flag(k) for k in given)
-        raise CliError(f"{flags}: only --recipe search takes these (this is --recipe {args.recipe})")
+        raise CliError(
+            f"{flags}: only --recipe search takes these (this is --recipe {args.recipe})"
+        )
     cfg = RECIPES[args.recipe]()
     if args.steps is not None:
         cfg = dataclasses.replace(cfg, total_steps=args.steps)
@@ -235,10 +269,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     policy = zero_inputs(load_policy(args.policy, device=args.device, seed=args.seed),
                          parse_names(args.zero_input))  # fmt: skip
-    summary = evaluate(policy, episodes=args.episodes, camera_height=args.camera_height,
-                       placement=args.placement, split=args.split, scene=args.scene,
-                       seed=args.seed, homes=args.homes, progress=not args.no_progress,
-                       odometry_noise=noise)  # fmt: skip
+    episodes: list[dict] = []
+    with pool_from_args(args, "egoseek eval") as pool:
+        summary = evaluate(policy, episodes=args.episodes, camera_height=args.camera_height,
+                           placement=args.placement, split=args.split, scene=args.scene,
+                           seed=args.seed, homes=args.homes, progress=not args.no_progress,
+                           odometry_noise=noise, episodes_out=episodes, pool=pool)  # fmt: skip
+    if args.episodes_out:
+        Path(args.episodes_out).write_text(json.dumps(episodes, indent=1))
     if args.json:
         print(json.dumps(summary))
     else:
@@ -282,8 +320,10 @@ def _table1(args: argparse.Namespace, noise=None) -> int:
     for name in ("frontier", "planner", "random"):  # planner: the CPU recipe's teacher
         if name != args.policy:
             rows[name] = load_policy(name, seed=args.seed)
-    report = run_table1(rows, args.out, episodes=args.episodes, seed=args.seed, homes=args.homes,
-                        progress=not args.no_progress, odometry_noise=noise)  # fmt: skip
+    with pool_from_args(args, "egoseek eval") as pool:
+        report = run_table1(rows, args.out, episodes=args.episodes, seed=args.seed,
+                            homes=args.homes, progress=not args.no_progress,
+                            odometry_noise=noise, pool=pool)  # fmt: skip
     print(json.dumps(report) if args.json else (Path(args.out) / "table1.md").read_text())
     return 0
 
@@ -298,4 +338,21 @@ def cmd_bench_train(args: argparse.Namespace) -> int:
     else:
         for k, v in result.items():
             print(f"{k:>20}  {v}")
+    return 0
+
+
+def cmd_bench_scale(args: argparse.Namespace) -> int:
+    from .bench import bench_scale
+
+    try:
+        workers = tuple(int(w) for w in args.workers.split(",") if w.strip())
+    except ValueError:
+        raise CliError(f"--workers {args.workers!r}: expected counts like 1,2") from None
+    if not workers or min(workers) < 1 or args.episodes < 1 or args.rounds < 1:
+        raise CliError(
+            "--workers needs counts of 1 or more, --episodes and --rounds positive numbers"
+        )
+    result = bench_scale(episodes=args.episodes, workers=workers, policy=args.policy,
+                         rounds=args.rounds)  # fmt: skip
+    print(json.dumps(result) if args.json else json.dumps(result, indent=2))
     return 0

@@ -1,0 +1,265 @@
+"""Episodes over Ray workers (learning/workers.py, docs/scale.md): real Ray, real processes.
+
+One two-node Ray cluster on this machine serves the module (`ray start --head --num-cpus 1`
+and a second node joined with `ray start --address`, in a temp dir with free ports, killed
+at the end); the serial results are computed once in this process. Episodes are the random
+baseline in one home: cheap, and its actions come from its own generator, which is what a
+worker must reseed to give the serial results.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import types
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray")  # the `test` extra installs it
+
+from egoseek.cli import main  # noqa: E402
+from egoseek.learning.evaluate import evaluate  # noqa: E402
+from egoseek.learning.policy import load_policy  # noqa: E402
+from egoseek.learning.workers import WorkerError, check_ray, ray_pool  # noqa: E402
+
+EPISODES = 4
+EVAL = ["eval", "--policy", "random", "--homes", "1", "--episodes", str(EPISODES), "--json",
+        "--no-progress"]  # fmt: skip
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def answers(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def ray_node(temp: Path, *args: str) -> subprocess.Popen:
+    """One `ray start --block` in its own process group (so all of it can be killed), with
+    every port it opens chosen free, so that it meets no other Ray on this machine."""
+    ports = {flag: str(free_port()) for flag in (
+        "--ray-client-server-port", "--dashboard-agent-listen-port", "--dashboard-agent-grpc-port",
+        "--metrics-export-port", "--runtime-env-agent-port", "--node-manager-port",
+        "--object-manager-port")}  # fmt: skip
+    cmd = ["ray", "start", "--block", "--num-cpus", "1", "--temp-dir", str(temp),
+           "--disable-usage-stats", *args, *(x for kv in ports.items() for x in kv)]  # fmt: skip
+    log = open(temp / f"node-{len(list(temp.glob('node-*')))}.log", "w")  # noqa: SIM115
+    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """The address of a two-node Ray cluster (one CPU each) on 127.0.0.1."""
+    temp = Path(tmp_path_factory.mktemp("ray"))
+    port = free_port()
+    address = f"127.0.0.1:{port}"
+    nodes = [ray_node(temp, "--head", "--port", str(port), "--node-ip-address", "127.0.0.1",
+                      "--include-dashboard", "false")]  # fmt: skip
+    try:
+        while not answers(port):  # the head's GCS is up: the second node may join it
+            time.sleep(0.2)
+        nodes.append(ray_node(temp, "--address", address))
+        yield address
+    finally:
+        for node in nodes:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(node.pid, signal.SIGKILL)
+            node.wait(30)
+
+
+@pytest.fixture(scope="module")
+def pool(cluster):
+    """This process connected to the cluster once both nodes have joined."""
+    with ray_pool(2, address=cluster) as pool:
+        while pool.ray.cluster_resources().get("CPU", 0) < 2:
+            time.sleep(0.2)
+        yield pool
+
+
+@pytest.fixture(scope="module")
+def serial():
+    """The serial run's episodes (no Ray), as ``--episodes-out`` writes them."""
+    episodes: list[dict] = []
+    evaluate(load_policy("random", seed=0), episodes=EPISODES, homes=1, progress=False,
+             episodes_out=episodes)  # fmt: skip
+    return episodes
+
+
+def egoseek(*args: str, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "egoseek", *args], capture_output=True,
+                          text=True, timeout=300, **kw)  # fmt: skip
+
+
+def processes() -> dict[int, tuple[int, int, str]]:
+    """pid -> (parent, process group, command line) of every process here."""
+    out = {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()
+            cmd = Path(f"/proc/{d}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if stat[0] != "Z":
+            out[int(d)] = (int(stat[1]), int(stat[2]), cmd)
+    return out
+
+
+def descendants(root: int) -> set[int]:
+    procs = processes()
+    found, frontier = set(), {root}
+    while frontier:
+        frontier = {p for p, (parent, _, _) in procs.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+def wait_for_episode_worker(match) -> int:
+    """The pid of a Ray worker playing an episode (its title names the task), among the
+    processes that ``match(pid, pgid)``."""
+    while True:
+        for pid, (_, pgid, cmd) in processes().items():
+            if cmd.startswith("ray::_play_in_worker") and match(pid, pgid):
+                return pid
+        time.sleep(0.05)
+
+
+def test_one_two_three_workers_give_the_serial_episodes(pool, serial):
+    """In flight at once: 1, 2 or 3 episodes (3 is more than the cluster's 2 CPUs: Ray queues
+    the third), over two nodes; every episode's result is the serial one, bit for bit."""
+    policy = load_policy("random", seed=0)
+    for workers in (1, 2, 3):
+        episodes: list[dict] = []
+        evaluate(policy, episodes=EPISODES, homes=1, progress=False, episodes_out=episodes,
+                 pool=dataclasses.replace(pool, workers=workers))  # fmt: skip
+        assert episodes == serial, f"{workers} workers"
+
+
+def test_fullbody_episodes_over_the_cluster_are_the_serial_ones(pool):
+    """eval-fullbody's episodes (Algorithm 1 with fetch, noisy search, the abstract model given
+    fetch's body) as Ray tasks over both nodes: the serial results, episode by episode."""
+    from egoseek.motion.evaluate import parse_method
+    from egoseek.motion.fullbody import FullBodyRun, run_fullbody
+    from egoseek.motion.generators import make_generator
+
+    methods = ("ours:3", "noisy", "abstract:body")
+    run = FullBodyRun(characters=("fetch",), methods=methods,
+                      specs={m: parse_method(m, 10) for m in methods}, seeds=range(1000, 1002),
+                      scene=1000, placement="no-cabinets", max_steps=8)  # fmt: skip
+    generators = {"fetch": make_generator("fetch")}
+    random = load_policy("random", seed=0)
+    policies = {"policy": random, "noisy": load_policy("noisy:random", seed=0)}
+    serial = run_fullbody(run, generators, policies)
+    assert run_fullbody(run, generators, policies, pool=pool) == serial
+
+
+def test_cli_over_the_cluster_reruns_a_killed_workers_episode_and_gives_the_serial_ones(
+    cluster, serial, tmp_path
+):
+    """``--workers 3 --address auto`` on the two-CPU cluster (a warning: 2 will run); one of
+    the cluster's workers is killed (kill -9) while it plays an episode: that episode is played
+    again elsewhere, the command exits 0, says so, and every episode is the serial one."""
+    out = tmp_path / "episodes.json"
+    cmd = [sys.executable, "-m", "egoseek", *EVAL, "--workers", "3", "--address", "auto",
+           "--episodes-out", str(out)]  # fmt: skip
+    env = {**os.environ, "RAY_ADDRESS": cluster}  # what `auto` finds first, as in Ray
+    cli = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           env=env)  # fmt: skip
+    try:
+        mine = os.getpgid(cli.pid)
+        victim = wait_for_episode_worker(lambda pid, pgid: pgid != mine)  # the cluster's worker
+        os.kill(victim, signal.SIGKILL)
+        stdout, stderr = cli.communicate(timeout=300)
+    finally:
+        cli.kill()
+    assert cli.returncode == 0, stderr
+    assert "--workers 3 but the cluster has 2 CPUs: 2 workers will run" in stderr
+    assert "re-ran 1 episode elsewhere" in stderr
+    assert json.loads(out.read_text()) == serial
+    assert json.loads(stdout)["episodes"] == EPISODES, stdout
+
+
+def test_ctrl_c_ends_every_ray_process_the_command_started():
+    cmd = [sys.executable, "-m", "egoseek", "eval", "--policy", "random", "--homes", "1",
+           "--episodes", "200", "--workers", "2", "--no-progress"]  # fmt: skip
+    cli = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for_episode_worker(lambda pid, pgid: pid in descendants(cli.pid))
+        started = descendants(cli.pid)
+        assert any("raylet" in processes().get(p, (0, 0, ""))[2] for p in started)
+        cli.send_signal(signal.SIGINT)
+        cli.communicate(timeout=120)
+    finally:
+        cli.kill()
+    assert cli.returncode == 130
+    left = {p: processes()[p][2][:60] for p in started if p in processes()}
+    assert not left, f"Ray processes left behind: {left}"
+
+
+def hang_up(server: socket.socket) -> None:
+    """Accept every connection and close it at once, until ``server`` is closed."""
+    with contextlib.suppress(OSError):
+        while True:
+            server.accept()[0].close()
+
+
+def test_bad_worker_flags_get_one_line_and_start_nothing(capsys):
+    closed = f"127.0.0.1:{free_port()}"  # nothing listens there
+    other = socket.create_server(("127.0.0.1", 0))  # a service that is no Ray: it hangs up
+    other_at = f"127.0.0.1:{other.getsockname()[1]}"
+    threading.Thread(target=hang_up, args=(other,), daemon=True).start()
+    for args, says in (
+        (["--workers", "0"], "--workers must be 1 or more, got 0"),
+        (["--workers", "2", "--address", closed], f"--address {closed}: no Ray cluster answers"),
+        (["--workers", "2", "--address", other_at], f"{other_at} answers but is no Ray cluster"),
+        (["--workers", "2", "--memory-limit", "-1"], "--memory-limit must be a positive"),
+    ):
+        before = descendants(os.getpid())
+        assert main([*EVAL, *args]) == 2
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1 and says in lines[0], lines
+        assert descendants(os.getpid()) == before  # no Ray started
+    other.close()
+
+
+def test_without_ray_the_command_says_how_to_install_it(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # what `import ray` meets where it is missing
+    assert main([*EVAL, "--workers", "2"]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "egoseek eval: --workers above 1 needs Ray, which is not installed: "
+        "pip install 'egoseek[ray]'"
+    ]
+
+
+def test_a_ray_without_what_we_use_is_refused():
+    check_ray(ray)  # the installed one has everything
+    old = types.SimpleNamespace(__version__="2.5.0", **{k: getattr(ray, k) for k in dir(ray)
+                                                        if not k.startswith("_")})  # fmt: skip
+    with pytest.raises(WorkerError, match="Ray 2.5.0 is too old"):
+        check_ray(old)
+    lacking = types.SimpleNamespace(__version__="2.61.0", init=ray.init, remote=ray.remote)
+    with pytest.raises(WorkerError, match="it lacks ray.shutdown"):
+        check_ray(lacking)
+
+
+def test_one_worker_plays_in_this_process_without_importing_ray():
+    code = ("import json, sys\nfrom egoseek.cli import main\n"
+            f"assert main({[*EVAL, '--episodes', '1', '--workers', '1']!r}) == 0\n"
+            "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] == 'ray')))")  # fmt: skip
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout.splitlines()[-1]) == []
