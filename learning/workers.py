@@ -155,6 +155,11 @@ def _start_local(ray, workers: int, memory: int, command: str) -> Pool:
         print(f"{command}: --workers {workers} is more than this machine's {cpus} CPUs: "
               f"{workers} workers will run, sharing them", file=sys.stderr)  # fmt: skip
     store = max(int(memory * OBJECT_STORE_SHARE), 100 * 1024**2)
+    # Ray cannot bind loopback only: say so, and keep its token authentication on
+    os.environ.setdefault("RAY_AUTH_MODE", "token")
+    print(f"{command}: starting a local Ray of {workers} workers; its processes listen on every "
+          "interface of this machine, guarded by Ray's token (docs/scale.md, What is exposed)",
+          file=sys.stderr)  # fmt: skip
     # address="local": a Ray of our own even where `ray start` runs one (ray.init would join it)
     ray.init(address="local", num_cpus=workers, object_store_memory=store,
              _memory=memory - store, include_dashboard=False, log_to_driver=False,
