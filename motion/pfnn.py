@@ -74,6 +74,12 @@ IN_JOINTS = 10 * W
 # before (or without) loading them; the generator itself reads its height from the pose.
 STANDING_CAMERA_HEIGHT = 1.48
 
+# The farthest PFNN's root strays from a plan's path (m), rounded up: ``sway_m`` of pfnn in
+# ``egoseek bench motion --pfnn-weights DIR --json`` (0.0605 m, on the side-step). Plans keep this
+# beyond the footprint clear; tests/test_motion_pfnn.py measures it again and fails when the
+# generator sways farther, or more than 1 cm less (then this is stale and too cautious).
+MEASURED_SWAY = 0.061
+
 
 @dataclass
 class PFNNConfig:
@@ -118,9 +124,9 @@ class PFNNConfig:
     push_speed: float = 0.2
     """With the scene's clearance (``keep_free``), a root whose footprint overlaps furniture
     stops moving into it and is pushed out at up to this speed (m/s)."""
-    sway: float = 0.05
-    """How far the root strays from the plan within a chunk (m), measured (``egoseek bench
-    motion``, ``measures.plan_sway``): plans for PFNN keep ``footprint_radius + sway`` clear."""
+    sway: float = MEASURED_SWAY
+    """How far the root strays from the plan (m): the measured ``MEASURED_SWAY``; plans for
+    PFNN keep ``footprint_radius + sway`` clear."""
     eye_above_head_joint: float = 0.08
     """The camera (eyes) sits this far above PFNN's Head joint (m)."""
 

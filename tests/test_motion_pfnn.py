@@ -16,6 +16,7 @@ import pytest
 from egoseek.cli import main
 from egoseek.motion import make_generator
 from egoseek.motion.measures import bench_plans, foot_skating, measure, path_distance
+from egoseek.motion.pfnn import MEASURED_SWAY
 from egoseek.motion.pfnn_weights import PARENTS, WEIGHT_FILES, PFNNWeightsError, load_weights
 
 PFNN_DIR = Path(__file__).resolve().parents[2] / "shared" / "pfnn" / "network"
@@ -123,6 +124,8 @@ def test_pfnn_keeps_to_the_plan_and_skates_no_more_than_the_network_alone():
         assert alone[f"{plan}_position_error_m"] > 0.05  # what the correction is for
     assert shipped["skating_cm_s"] <= alone["skating_cm_s"]
     assert shipped["sway_m"] < alone["sway_m"]
+    # the plans' margin is the measured sway: not less, and not stale (1 cm more at most)
+    assert shipped["sway_m"] <= MEASURED_SWAY < shipped["sway_m"] + 0.01
 
 
 def test_bench_motion_reports_tracking_and_skating_per_generator(capsys):
