@@ -91,7 +91,12 @@ nodes:
   - name: motion
     node: motion
     required: true
-    params: {character: $(arg character), pfnn_weights: $(arg pfnn_weights), rate: $(arg rate)}
+    params:  # the scene: pfnn keeps its footprint out of the camera's furniture
+      character: $(arg character)
+      pfnn_weights: $(arg pfnn_weights)
+      rate: $(arg rate)
+      scene_seed: $(arg scene_seed)
+      scene_path: $(arg scene_path)
   - name: replanner
     node: replanner
     required: true          # it exits 0 after `episodes` episodes, which ends the launch

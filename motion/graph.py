@@ -60,6 +60,16 @@ def nominal(name: str) -> tuple[float, float, bool, float]:
     raise ValueError(f"unknown motion generator {name!r}")
 
 
+def scene_clearance(scene_seed: int, scene_path: str = "") -> Callable[[np.ndarray], np.ndarray]:
+    """The clearance (``xy[N, 2] -> [N]`` m) of the camera node's scene, rebuilt from the same
+    params: the motion node's pfnn keeps its footprint out of furniture with it, as the
+    replanner's generator does in one process."""
+    from egoseek.sim import load_scene, make_home
+
+    scene = load_scene(scene_path) if scene_path else make_home(int(scene_seed))
+    return scene.free_space.clearance
+
+
 class GeneratorClient(MotionGenerator):
     """The motion node's generator, called over ``motion/generate``.
 

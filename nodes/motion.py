@@ -4,12 +4,18 @@ Serves ``motion/generate`` (GenerateRequest -> GenerateReply: follow a plan, ret
 poses). Subscribes ``plan`` (Plan) and plays its executed rows out as ``body/pose`` (BodyPose)
 and ``character/pose`` (CharacterPose), one pose per tick at ``rate`` Hz. The logic is in
 :class:`egoseek.motion.graph.MotionServer`; a bad request or plan is logged and refused.
+
+A character that keeps its own footprint out of furniture (pfnn: it strays from plans) loads
+the camera's scene (``scene_seed`` / ``scene_path``) for its clearance, as the replanner does in
+one process; the others follow plans exactly and never load it.
 """
 
 PARAMS = {
     "character": "biped",  # fetch | biped | pfnn
     "pfnn_weights": "",  # folder of the PFNN weights (character pfnn); see docs/motion.md
     "rate": 10.0,  # poses per second played out (abstract steps per second); 0 = at once
+    "scene_seed": 0,  # the camera node's scene: pfnn keeps its footprint out of its furniture
+    "scene_path": "",
 }
 RANGES = {"rate": "[0, inf)"}  # 0: at once
 
@@ -17,16 +23,17 @@ RANGES = {"rate": "[0, inf)"}  # 0: at once
 def main() -> None:
     from egoseek.messages import BodyPose, CharacterPose, GenerateReply, GenerateRequest, Plan
     from egoseek.motion import make_generator
-    from egoseek.motion.graph import MotionServer
+    from egoseek.motion.graph import MotionServer, scene_clearance
     from egoseek.runtime import Node
 
     node = Node("motion")
     p = {name: node.param(name, default) for name, default in PARAMS.items()}
     try:
-        server = MotionServer(
-            make_generator(p["character"], pfnn_weights=p["pfnn_weights"] or None)
-        )
-    except ValueError as exc:  # an unknown character, missing or broken PFNN weights
+        generator = make_generator(p["character"], pfnn_weights=p["pfnn_weights"] or None)
+        if generator.uses_clearance:
+            generator.keep_free(scene_clearance(p["scene_seed"], p["scene_path"]))
+        server = MotionServer(generator)
+    except (ValueError, FileNotFoundError) as exc:  # a bad character, PFNN weights or scene
         node.log.error("%s", exc)
         node.close()
         raise SystemExit(2) from None
@@ -52,7 +59,8 @@ def main() -> None:
     node.subscribe("plan", Plan, on_plan)
     if p["rate"] > 0:
         node.timer(p["rate"], publish_next)
-    node.log.info("motion ready: %s at %g poses/s", p["character"], p["rate"])
+    kept = " (footprint kept out of the scene's furniture)" if generator.uses_clearance else ""
+    node.log.info("motion ready: %s at %g poses/s%s", p["character"], p["rate"], kept)
     node.spin()
 
 

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 
 from egoseek.messages import (
     BodyPose,
@@ -15,6 +17,9 @@ from egoseek.messages import (
     HeadCommand,
     Plan,
 )
+from egoseek.motion.measures import bench_plans
+
+PFNN_DIR = Path(__file__).resolve().parents[2] / "shared" / "pfnn" / "network"
 
 
 @pytest.mark.timeout(120)
@@ -136,3 +141,36 @@ def test_replanner_survives_the_policy_node_going_away(hub, spawn_node, make_nod
     assert watcher.spin_until(lambda: len(plans) >= resumed + 3, timeout=60), replanner.output()
     for before, after in zip(plans[resumed:], plans[resumed + 1 :], strict=False):
         assert np.allclose(after.states[0], before.states[before.execute_steps])
+
+
+def wall_room(folder: Path) -> Path:
+    """A mesh scene: an 8 x 4 m floor with a 0.6 m thick wall across it from x = 1.7 to 2.3."""
+    floor = trimesh.creation.box(extents=[8.0, 4.0, 0.02])
+    floor.apply_translation([2.0, 0.0, -0.01])
+    wall = trimesh.creation.box(extents=[0.6, 3.0, 0.8])
+    wall.apply_translation([2.0, 0.0, 0.4])
+    path = folder / "wall.ply"
+    trimesh.util.concatenate([floor, wall]).export(path)
+    return path
+
+
+@pytest.mark.skipif(not PFNN_DIR.is_dir(), reason=f"PFNN weights not found at {PFNN_DIR}")
+@pytest.mark.timeout(120)
+def test_motion_node_keeps_pfnns_footprint_out_of_the_scenes_furniture(
+    hub, spawn_node, make_node, tmp_path
+):
+    """Over ``motion/generate`` (the replanner in another process) pfnn still gets the scene's
+    clearance: a plan walking through the wall stops the body before it."""
+    params = {"character": "pfnn", "pfnn_weights": str(PFNN_DIR), "rate": 0.0}
+    motion = spawn_node(
+        "egoseek.nodes.motion", "motion", {**params, "scene_path": str(wall_room(tmp_path))}
+    )
+    hub.wait_for_node("motion", timeout=60)
+    plan = bench_plans()["line"]  # 0.8 m/s along +x to x = 2.9 m: through the wall
+    assert plan[:, 0].max() > 2.3
+    client = make_node("caller").client("motion/generate", GenerateRequest, GenerateReply)
+    reply = client.call(GenerateRequest(states=plan, M=len(plan) - 1, reset=True), timeout=60)
+    x = np.asarray(reply.roots)[:, 0]
+    assert x.max() < 1.7 - 0.25 + 0.01, motion.output()  # the footprint stays out of the wall
+    assert x[-1] > 1.2  # it walked up to the wall
+    assert "kept out of the scene's furniture" in motion.output()
