@@ -108,7 +108,9 @@ class CharacterPose(Message):
     root: NDArray = ndarray("float64", (4,), default=[0, 0, 0, 0])  # x, y, yaw, camera height
     pan: float = 0.0
     tilt: float = 0.0
-    contacts: NDArray = ndarray("float32", (None,), default=[])  # per foot, 1 = in contact
+    # 1 = in contact, per contact point in the generator's foot_names order: two for fetch and
+    # the biped, four for pfnn (heel and toe of each foot)
+    contacts: NDArray = ndarray("float32", (None,), default=[])
     episode: int = 0
     step: int = 0
 

@@ -141,10 +141,10 @@ class FetchGenerator(MotionGenerator):
             chunk_dense = dict(
                 frames_roots=np.column_stack([poses, np.full(len(poses), self.camera_height)]),
                 frames_joints=np.stack([self._joints(p) for p in poses]),
-                frames_contacts=np.ones((len(poses), 2)),
+                frames_contacts=np.ones((len(poses), len(self.foot_names))),
             )
         head = np.array([self._clamp_head(s[4:6]) for s in states[1 : M + 1]])
-        return MotionChunk(roots, joints, np.ones((M, 2)), head, **chunk_dense)
+        return MotionChunk(roots, joints, np.ones((M, len(self.foot_names))), head, **chunk_dense)
 
     # -- control -----------------------------------------------------------------------------
 

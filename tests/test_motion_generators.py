@@ -71,9 +71,12 @@ def follow(gen, plan: np.ndarray, M: int, dense: bool = False):
 def test_tracks_a_straight_line(name):
     gen = make(name)
     plan = line_plan(0.8, 30)
-    chunk = follow(gen, plan, 24)
+    chunk = follow(gen, plan, 24, dense=True)
     pos_tol, yaw_tol = TOLERANCE[name]
     assert chunk.roots.shape == (24, 4) and chunk.head.shape == (24, 2)
+    # a contact per foot_names point (pfnn: four), every step and every frame
+    assert chunk.contacts.shape == (24, len(gen.foot_names))
+    assert chunk.frames_contacts.shape == (24 * 9, len(gen.foot_names))
     assert chunk.joints.shape == (24, len(gen.joint_names), 3)
     assert len(gen.parents) == len(gen.joint_names)
     error = np.linalg.norm(chunk.roots[-1, :2] - plan[24, :2])
@@ -206,7 +209,8 @@ def test_biped_walks_with_alternating_steps_and_a_bobbing_camera():
 def test_pfnn_walks_forward_with_a_periodic_alternating_gait():
     gen = make("pfnn")
     chunk = follow(gen, line_plan(1.0, 40), 40, dense=True)
-    heel_toe = chunk.frames_contacts[60:].astype(int)  # after the first second; heel, toe per leg
+    assert chunk.contacts.shape == (40, len(gen.foot_names)) == (40, 4)  # heel, toe per leg
+    heel_toe = chunk.frames_contacts[60:].astype(int)  # after the first second
     left, right = heel_toe[:, 0] | heel_toe[:, 1], heel_toe[:, 2] | heel_toe[:, 3]
     touchdowns = [np.flatnonzero(np.diff(c) > 0) for c in (left, right)]
     assert len(touchdowns[0]) >= 3 and len(touchdowns[1]) >= 3

@@ -170,6 +170,7 @@ def test_motion_node_keeps_pfnns_footprint_out_of_the_scenes_furniture(
     assert plan[:, 0].max() > 2.3
     client = make_node("caller").client("motion/generate", GenerateRequest, GenerateReply)
     reply = client.call(GenerateRequest(states=plan, M=len(plan) - 1, reset=True), timeout=60)
+    assert np.asarray(reply.contacts).shape == (len(plan) - 1, 4)  # heel and toe of each foot
     x = np.asarray(reply.roots)[:, 0]
     assert x.max() < 1.7 - 0.25 + 0.01, motion.output()  # the footprint stays out of the wall
     assert x[-1] > 1.2  # it walked up to the wall
