@@ -35,7 +35,8 @@ def test_arguments_reach_the_nodes_that_use_them():
         nodes["replanner"]["params"] | {"T": 12, "M": 4, "episodes": 2, "scene_seed": 5}
         == (nodes["replanner"]["params"])
     )
-    assert nodes["camera"]["params"]["scene_seed"] == nodes["viewer"]["params"]["scene_seed"] == 5
+    for name in ("viewer", "motion"):  # the motion node: pfnn keeps out of the same furniture
+        assert nodes[name]["params"]["scene_seed"] == nodes["camera"]["params"]["scene_seed"] == 5
     assert nodes["camera"]["params"]["max_steps"] == 40
     assert nodes["camera"]["params"]["radius"] == 0.31
     assert resolved()["camera"]["params"]["radius"] == 0.28  # fits every character
