@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -11,28 +12,32 @@ from egoseek.motion.evaluate import abstract_body, parse_method, spl_term
 from egoseek.motion.generators import make_generator
 from egoseek.sim.agent import AgentConfig
 
+PFNN_DIR = Path(__file__).resolve().parents[2] / "shared" / "pfnn" / "network"
+
 
 def test_eval_fullbody_writes_results_table_and_figure(tmp_path, capsys):
+    """All three characters in one evaluation (pfnn where its weights are: not shipped)."""
     out = tmp_path / "results"
+    characters = ("fetch", "biped", "pfnn") if PFNN_DIR.is_dir() else ("fetch", "biped")
     code = main(
         [
-            "eval-fullbody", "--policy", "random", "--character", "fetch,biped", "--M", "3",
-            "--baselines", "1-step:3,abstract", "--episodes", "1", "--max-steps", "12",
-            "--json", "--out", str(out),
+            "eval-fullbody", "--policy", "random", "--character", ",".join(characters),
+            "--M", "3", "--baselines", "1-step:3,abstract", "--episodes", "1",
+            "--max-steps", "12", "--json", "--out", str(out), "--pfnn-weights", str(PFNN_DIR),
         ]
     )  # fmt: skip
     assert code == 0
     rows = json.loads(capsys.readouterr().out)
-    assert {(r["character"], r["method"]) for r in rows} == {
-        (c, m) for c in ("fetch", "biped") for m in ("ours:3", "1-step:3", "abstract")
-    }
+    assert [(r["character"], r["method"]) for r in rows] == [
+        (c, m) for c in characters for m in ("ours:3", "1-step:3", "abstract")
+    ]
     for r in rows:
         assert r["episodes"] == 1 and 0 <= r["spl"] <= r["success_rate"] <= 1
         assert r["mean_steps"] <= 12
     ours = next(r for r in rows if r["method"] == "ours:3" and r["character"] == "fetch")
     assert ours["success_rate"] == 1 or ours["attempts"] >= 12 / 3  # a plan per 3 steps
     saved = json.loads((out / "results.json").read_text())
-    assert len(saved["episodes"]) == 6
+    assert len(saved["episodes"]) == 3 * len(characters)
     assert (out / "table.md").read_text().startswith("| character | method |")
     assert (out / "figure7.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
