@@ -356,7 +356,8 @@ def abstract_step(agent, sidesteps: bool = True) -> Step:
     """``sim.agent.AbstractAgent`` as a pure transition ``step(state, action) -> state``.
 
     The agent is placed at ``state`` without its start check (a character's pose may sit closer
-    to furniture than the abstract body's radius; the move out is still swept for collisions).
+    to furniture than the abstract body's radius); from such a pose a move may go anywhere that
+    is no deeper (``_depth_margin``), so the body can plan its way out.
     ``sidesteps=False`` drops the action's sideways part (``dy``): the abstract model then plans
     only what a character that cannot step sideways (fetch's differential drive) can follow.
     """
@@ -367,9 +368,22 @@ def abstract_step(agent, sidesteps: bool = True) -> Step:
         action = np.array(action, np.float64)
         if not sidesteps:
             action[1] = 0.0
-        return agent.step(action)[0]
+        margin = agent.margin
+        agent.margin = min(margin, _depth_margin(agent, agent.state))
+        try:
+            return agent.step(action)[0]
+        finally:
+            agent.margin = margin
 
     return step
+
+
+def _depth_margin(agent, state: np.ndarray) -> float:
+    """The collision margin that lets a pose closer to furniture than the plans' clearance move
+    anywhere no deeper (a start drawn for a smaller body, a character's sway): with the usual
+    margin every move from there is blocked at its first point, and the body is trapped."""
+    clearance = float(agent.free_space.clearance(state[None, :2])[0])
+    return clearance - agent.config.radius - 1e-6
 
 
 def extrapolate(

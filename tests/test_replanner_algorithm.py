@@ -323,3 +323,26 @@ def test_plans_for_a_character_that_cannot_side_step_do_not(sidesteps):
         assert np.allclose(lateral, 0.6 * 0.1)
     else:
         assert np.allclose(lateral, 0.0, atol=1e-12)
+
+
+def test_a_pose_closer_to_furniture_than_the_plans_clearance_can_plan_its_way_out(tmp_path):
+    """A start drawn for the 0.25 m body, or a character's sway, leaves the body nearer a wall
+    than its plans keep (pfnn: 0.311 m): from there it may move anywhere no deeper."""
+    import trimesh
+
+    from egoseek.sim import AbstractAgent, AgentConfig, load_scene
+
+    floor = trimesh.creation.box(extents=[8.0, 4.0, 0.02])
+    floor.apply_translation([2.0, 0.0, -0.01])
+    wall = trimesh.creation.box(extents=[0.6, 3.0, 0.8])  # its face at x = 1.7
+    wall.apply_translation([2.0, 0.0, 0.4])
+    trimesh.util.concatenate([floor, wall]).export(tmp_path / "wall.ply")
+    scene = load_scene(tmp_path / "wall.ply")
+    step = abstract_step(AbstractAgent(scene.free_space, AgentConfig(radius=0.311)))
+    inside = np.array([1.7 - 0.29, 0.0, 0.0, 1.5, 0.0, 0.0])  # facing the wall, 0.29 m away
+    assert scene.free_space.clearance(inside[None, :2])[0] < 0.311
+    away = step(inside, np.array([-1.0, 0.0, 0.0, 0.0, 0.0]))  # a back-step
+    along = step(inside, np.array([0.0, 1.0, 0.0, 0.0, 0.0]))  # a side-step along the wall
+    into = step(inside, np.array([1.0, 0.0, 0.0, 0.0, 0.0]))
+    assert away[0] < inside[0] - 0.05 and along[1] > 0.05
+    assert into[0] <= inside[0] + 1e-6  # never deeper
