@@ -196,7 +196,10 @@ def test_cli_over_the_cluster_reruns_a_killed_workers_episode_and_gives_the_seri
 def test_ctrl_c_ends_every_ray_process_the_command_started():
     cmd = [sys.executable, "-m", "egoseek", "eval", "--policy", "random", "--homes", "1",
            "--episodes", "200", "--workers", "2", "--no-progress"]  # fmt: skip
-    cli = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGINT as in a terminal: a shell that started this run in the background (no job control)
+    # would have it ignored, and the child inherits that
+    cli = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
     try:
         wait_for_episode_worker(lambda pid, pgid: pid in descendants(cli.pid))
         started = descendants(cli.pid)
