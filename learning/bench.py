@@ -9,8 +9,10 @@ import time
 import numpy as np
 
 
-def _filled_replay(cfg, steps: int, seed: int):
-    """A replay with ``steps`` random-action steps of the real SearchEnv at the recipe's size."""
+def _filled_replay(cfg, seed: int):
+    """A replay of random-action steps of the real SearchEnv at the recipe's size, a little
+    more than one batch (an update's cost does not depend on how many steps the replay holds)."""
+    steps = cfg.batch_size + 4 * cfg.history
     from .memory import vector_width
     from .replay import FrameReplay
     from .train import make_env, memory_builder, newest_frame
@@ -40,12 +42,11 @@ def time_updates(cfg, updates: int, device: str, seed: int = 0, cloning: bool = 
                  replay=None) -> float:  # fmt: skip
     """Mean seconds of one full SAC+CURL update (or, with ``cloning``, one behaviour-cloning
     update), sampling and cropping included, after one warm-up. ``replay``: one filled for
-    ``cfg`` already (else one a little larger than a batch is played: an update's cost does not
-    depend on how many steps the replay holds)."""
+    ``cfg`` already (else ``_filled_replay`` plays one)."""
     from .sac_curl import SacCurl
 
     if replay is None:
-        replay = _filled_replay(cfg, cfg.batch_size + 4 * cfg.history, seed)
+        replay = _filled_replay(cfg, seed)
     agent = SacCurl(cfg, device=device, seed=seed)
     rng = np.random.default_rng(seed)
     update = agent.update_bc if cloning else agent.update
@@ -91,7 +92,7 @@ def bench_train(
 
     if threads:
         torch.set_num_threads(threads)
-    cpu_replay = _filled_replay(cpu(), cpu().batch_size + 4 * cpu().history, 0)
+    cpu_replay = _filled_replay(cpu(), seed=0)  # one replay for both of its timings
     cpu_update = time_updates(cpu(), updates, device, cloning=True, replay=cpu_replay)
     return {
         "paper_update_s": round(time_updates(paper(), updates, device), 4),
