@@ -15,6 +15,7 @@ TRAIN_EXAMPLES = """examples:
   egoseek train --recipe paper --steps 750000 --out runs/paper --device cuda   # Table 2 exactly
   egoseek train --recipe cpu --no-head --out runs/cpu-nohead     # the head-locked ablation
   egoseek train --recipe search --out runs/search                # the learned searcher: DAgger, then PPO
+  egoseek train --recipe search --workers 2 --out runs/search    # its episodes on 2 Ray workers (docs/scale.md)
   egoseek train --recipe search --no-head --out runs/search-nohead   # its head locked at -0.35 rad
   tensorboard --logdir runs/                                     # the scalars
 
@@ -122,6 +123,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     search.add_argument("--teacher", choices=("exit", "target"),
                         help="go labels: target (default: the target's cell) or exit (where the way "
                              "to the target enters unseen space on the student's own map)")  # fmt: skip
+    add_worker_arguments(train)  # --recipe search: its episodes over Ray workers
     train.set_defaults(func=_guarded(cmd_train))
 
     ev = commands.add_parser("eval", help="evaluate a policy with the paper's protocol",
@@ -247,8 +249,9 @@ def _train_search(args: argparse.Namespace) -> int:
     if args.teacher is not None:
         changes["teacher"] = args.teacher
     recipe = dataclasses.replace(SearchRecipe(), **changes)
-    summary = train_search(recipe, args.out, seed=args.seed, resume=args.resume,
-                           progress_bar=not args.no_progress)  # fmt: skip
+    with pool_from_args(args, "egoseek train") as pool:
+        summary = train_search(recipe, args.out, seed=args.seed, resume=args.resume,
+                               progress_bar=not args.no_progress, pool=pool)  # fmt: skip
     print(json.dumps({"out": str(args.out), **summary,
                       "policy": str(Path(args.out) / "policy.pt")}))  # fmt: skip
     return 0

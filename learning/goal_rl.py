@@ -4,7 +4,8 @@ starting from the imitation policy.
 The policy's action each step is a pair of choices, the go cell and the look cell, drawn from the
 network's two softmaxes (the executor turns them into the abstract action); its log-probability
 is the sum of the two. Each iteration plays ``rl_episodes`` episodes with the current weights in
-the training homes, computes generalised advantage estimates with the network's value head, and
+the training homes (each with its own odometry noise and random stream: goal_collect.py, in this
+process or on Ray workers), computes generalised advantage estimates with the network's value head, and
 takes ``rl_epochs`` passes of clipped-surrogate updates (Schulman et al. 2017) over them. The
 value head was not trained by imitation, so the first ``rl_value_warmup`` iterations update it
 alone (the policy's advantages would otherwise be noise).
@@ -41,50 +42,62 @@ class Rollout:
     episodes: int = 0
 
 
-def play(policy: GoalMapPolicy, env, seeds: list[int], rng: np.random.Generator,
-         temperature: float = 1.0) -> Rollout:  # fmt: skip
-    """Episodes at ``seeds`` with choices sampled from the policy's softmaxes at ``temperature``."""
+def play_episode(policy: GoalMapPolicy, env, seed: int, rng: np.random.Generator,
+                 temperature: float = 1.0) -> Rollout:  # fmt: skip
+    """One episode from reset ``seed``, its choices sampled from the policy's softmaxes at
+    ``temperature`` with ``rng``, the episode's own stream: so an episode's steps do not depend
+    on which episodes were played before it, nor where (a Ray worker, goal_collect.py)."""
     import torch
 
     keys = ("map", "depth", "vector")
     steps: dict[str, list] = {k: [] for k in (*keys, "goal", "gaze", "logp", "value", "reward",
                                                "done", "terminal")}  # fmt: skip
-    successes = 0
-    for seed in seeds:
-        obs, info = env.reset(seed=int(seed))
-        policy.reset(info)
-        done = False
-        while not done:
-            state, inputs = policy.observe(obs, info)
-            with torch.no_grad():
-                goal_logits, gaze_logits, value = policy.net(*to_tensors({k: v[None] for k, v in inputs.items()}, "cpu"))
-            goal_p = torch.softmax(goal_logits[0].double() / temperature, 0).numpy()
-            gaze_l = gaze_logits[0].double().masked_fill(torch.as_tensor(~policy.disc), -np.inf) / temperature
-            gaze_p = torch.softmax(gaze_l, 0).numpy()
-            goal = int(rng.choice(goal_p.size, p=goal_p / goal_p.sum()))
-            gaze = int(rng.choice(gaze_p.size, p=gaze_p / gaze_p.sum()))
-            action = policy.execute(state, goal, gaze)
-            obs, reward, terminated, truncated, info = env.step(action)
-            done = terminated or truncated
-            for k in keys:
-                steps[k].append(inputs[k])
-            steps["goal"].append(goal)
-            steps["gaze"].append(gaze)
-            steps["logp"].append(np.log(goal_p[goal] + 1e-12) + np.log(gaze_p[gaze] + 1e-12))
-            steps["value"].append(float(value[0]))
-            steps["reward"].append(float(reward))
-            steps["done"].append(done)
-            steps["terminal"].append(bool(terminated))
-        successes += bool(info["success"])
+    obs, info = env.reset(seed=int(seed))
+    policy.reset(info)
+    done = False
+    while not done:
+        state, inputs = policy.observe(obs, info)
+        with torch.no_grad():
+            goal_logits, gaze_logits, value = policy.net(*to_tensors({k: v[None] for k, v in inputs.items()}, "cpu"))  # fmt: skip
+        goal_p = torch.softmax(goal_logits[0].double() / temperature, 0).numpy()
+        gaze_l = gaze_logits[0].double().masked_fill(torch.as_tensor(~policy.disc), -np.inf) / temperature  # fmt: skip
+        gaze_p = torch.softmax(gaze_l, 0).numpy()
+        goal = int(rng.choice(goal_p.size, p=goal_p / goal_p.sum()))
+        gaze = int(rng.choice(gaze_p.size, p=gaze_p / gaze_p.sum()))
+        action = policy.execute(state, goal, gaze)
+        obs, reward, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+        for k in keys:
+            steps[k].append(inputs[k])
+        steps["goal"].append(goal)
+        steps["gaze"].append(gaze)
+        steps["logp"].append(np.log(goal_p[goal] + 1e-12) + np.log(gaze_p[gaze] + 1e-12))
+        steps["value"].append(float(value[0]))
+        steps["reward"].append(float(reward))
+        steps["done"].append(done)
+        steps["terminal"].append(bool(terminated))
     arrays = {k: np.asarray(v) for k, v in steps.items()}
     return Rollout(inputs={k: np.stack(steps[k]) for k in keys}, goal=arrays["goal"],
                    gaze=arrays["gaze"], logp=arrays["logp"].astype(np.float32),
                    value=arrays["value"].astype(np.float32), reward=arrays["reward"].astype(np.float32),
-                   done=arrays["done"], terminal=arrays["terminal"], successes=successes,
-                   episodes=len(seeds))  # fmt: skip
+                   done=arrays["done"], terminal=arrays["terminal"], successes=int(bool(info["success"])),
+                   episodes=1)  # fmt: skip
 
 
-def advantages(r: Rollout, gamma: float, lam: float, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def concatenate(parts: list[Rollout]) -> Rollout:
+    """Episodes' rollouts one after the other, in the order given (one iteration's)."""
+
+    def cat(name: str) -> np.ndarray:
+        return np.concatenate([getattr(p, name) for p in parts])
+
+    return Rollout(inputs={k: np.concatenate([p.inputs[k] for p in parts]) for k in parts[0].inputs},
+                   goal=cat("goal"), gaze=cat("gaze"), logp=cat("logp"), value=cat("value"),
+                   reward=cat("reward"), done=cat("done"), terminal=cat("terminal"),
+                   successes=sum(p.successes for p in parts),
+                   episodes=sum(p.episodes for p in parts))  # fmt: skip
+
+
+def advantages(r: Rollout, gamma: float, lam: float, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """GAE advantages and value targets of the rewards times ``scale``. A truncated episode's
     last step bootstraps from its own value (the next observation is not kept); a successful
     one from nothing."""
@@ -120,11 +133,11 @@ def update(net, optimiser, r: Rollout, recipe, rng: np.random.Generator, disc: n
         order = rng.permutation(n)
         for start in range(0, n, recipe.rl_minibatch):
             idx = order[start : start + recipe.rl_minibatch]
-            goal_logits, gaze_logits, value = net(*to_tensors({k: v[idx] for k, v in r.inputs.items()}, "cpu"))
+            goal_logits, gaze_logits, value = net(*to_tensors({k: v[idx] for k, v in r.inputs.items()}, "cpu"))  # fmt: skip
             goal_logp = torch.log_softmax(goal_logits / tau, 1)
             gaze_logp = torch.log_softmax(gaze_logits.masked_fill(mask, -1e9) / tau, 1)
             goal, gaze = torch.as_tensor(r.goal[idx]), torch.as_tensor(r.gaze[idx])
-            logp = goal_logp.gather(1, goal[:, None])[:, 0] + gaze_logp.gather(1, gaze[:, None])[:, 0]
+            logp = goal_logp.gather(1, goal[:, None])[:, 0] + gaze_logp.gather(1, gaze[:, None])[:, 0]  # fmt: skip
             ratio = torch.exp(logp - torch.as_tensor(r.logp[idx]))
             a = torch.as_tensor(adv[idx])
             clipped = torch.clamp(ratio, 1 - recipe.rl_clip, 1 + recipe.rl_clip)

@@ -12,8 +12,10 @@ target over the student's own map first enters unseen space (``exit_point``): wh
 to go through, a question the map can answer. Each round plays ``episodes_per_round`` episodes in which each step is the
 teacher's with probability ``beta ** round`` (round 0: all teacher), else the student's; every
 step's inputs are stored with the teacher's labels, and the network is trained on all the
-rounds so far (cross-entropy on both heatmaps). Each episode draws its odometry noise from
-``odometry_noise`` (domain randomisation for the noisy protocol).
+rounds so far (cross-entropy on both heatmaps). Each episode, DAgger's and PPO's, draws its
+odometry noise from ``odometry_noise`` (domain randomisation for the noisy protocol). Each
+episode's random draws come from a stream of its own, so Ray workers (``--workers N``,
+goal_collect.py) play the same rounds as this process.
 
 ``train_search(recipe, out)`` writes ``out/checkpoint.pt`` (net, optimiser, round: resumable at
 round ends, a resumed run equals an uninterrupted one), ``out/dataset.npz`` (the aggregated
@@ -28,6 +30,7 @@ import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -39,6 +42,9 @@ from .goal_policy import (
     cell_index,
     gaze_disc,
 )
+
+if TYPE_CHECKING:
+    from .goal_collect import Collector
 
 CHECKPOINT, DATASET, POLICY = "checkpoint.pt", "dataset.npz", "policy.pt"
 IMITATION_POLICY = "policy-imitation.pt"  # the policy before RL: what RL added is measured on it
@@ -148,7 +154,7 @@ def teacher_cells(policy: GoalMapPolicy, true_state: np.ndarray, target: np.ndar
     return window_cells(policy, forward, left)
 
 
-def exit_point(policy: GoalMapPolicy, state: np.ndarray, forward: float, left: float) -> tuple[float, float]:
+def exit_point(policy: GoalMapPolicy, state: np.ndarray, forward: float, left: float) -> tuple[float, float]:  # fmt: skip
     """(forward, left) of where the optimistic way from the student's map-frame ``state`` to the
     target (``forward``, ``left`` from the body, truth) first enters unknown space; the target's
     own when the way is all seen or the student's map has sighted the target."""
@@ -199,48 +205,6 @@ def make_search_env(recipe: SearchRecipe, seed: int):
                      height_range=recipe.height_range, height_noise=recipe.height_noise, seed=seed, max_steps=recipe.max_steps)  # fmt: skip
 
 
-def play_round(policy: GoalMapPolicy, env, recipe: SearchRecipe, seed: int, round_index: int,
-               progress=None) -> tuple[dict[str, np.ndarray], dict]:  # fmt: skip
-    """One DAgger round's episodes: every step's inputs and labels, and the round's stats."""
-    from egoseek.sim.body_sense import OdometryNoise
-
-    from .train import episode_seed
-
-    rng = np.random.default_rng([seed, 7, round_index])
-    beta = recipe.beta**round_index
-    steps: dict[str, list] = {"map": [], "depth": [], "vector": [], "goal": [], "gaze": []}
-    successes, teacher_steps, total = 0, 0, 0
-    for e in range(recipe.episodes_per_round):
-        env.odometry.noise = OdometryNoise(*recipe.odometry_noise[rng.integers(len(recipe.odometry_noise))])
-        obs, info = env.reset(seed=episode_seed(seed, round_index * 10_000 + e, stream=2))
-        policy.reset(info)
-        done = False
-        while not done:
-            state, inputs = policy.observe(obs, info)
-            goal, gaze = teacher_cells(policy, info["state"], info["target"], state, recipe.teacher)
-            for key in ("map", "depth", "vector"):
-                steps[key].append(inputs[key])
-            steps["goal"].append(goal)
-            steps["gaze"].append(gaze)
-            own_goal, own_gaze = policy.choose(inputs)
-            if rng.random() < beta:
-                teacher_steps += 1
-            else:
-                goal, gaze = own_goal, own_gaze
-            action = policy.execute(state, goal, gaze, chosen=own_goal)
-            obs, _, terminated, truncated, info = env.step(action)
-            done = terminated or truncated
-            total += 1
-        successes += bool(info["success"])
-        if progress is not None:
-            progress.update(1)
-    data = {k: np.stack(v) if k in ("map", "depth", "vector") else np.asarray(v, np.int64)
-            for k, v in steps.items()}  # fmt: skip
-    stats = {"behaviour_success": successes / recipe.episodes_per_round, "beta": beta,
-             "teacher_share": teacher_steps / max(total, 1), "steps": total}  # fmt: skip
-    return data, stats
-
-
 def fit(net, optimiser, data: dict[str, np.ndarray], recipe: SearchRecipe, rng: np.random.Generator,
         disc: np.ndarray) -> dict:  # fmt: skip
     """``updates_per_round`` gradient steps on ``data``; mean losses and go-cell accuracy."""
@@ -255,7 +219,7 @@ def fit(net, optimiser, data: dict[str, np.ndarray], recipe: SearchRecipe, rng: 
     n = len(data["goal"])
     for _ in range(recipe.updates_per_round):
         idx = rng.integers(0, n, recipe.batch_size)
-        maps, depth, vector = to_tensors({k: data[k][idx] for k in ("map", "depth", "vector")}, "cpu")
+        maps, depth, vector = to_tensors({k: data[k][idx] for k in ("map", "depth", "vector")}, "cpu")  # fmt: skip
         goal_logits, gaze_logits, _ = net(maps, depth, vector)
         goal = torch.as_tensor(data["goal"][idx])
         gaze = torch.as_tensor(data["gaze"][idx])
@@ -305,14 +269,15 @@ def _load_checkpoint(out: Path, recipe: SearchRecipe) -> dict:
     except UnsafeCheckpointError as exc:
         raise PolicyError(str(exc)) from None
     except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same advice
-        raise PolicyError(f"{path} is not a search-recipe checkpoint ({str(exc).splitlines()[0]})") from None
+        raise PolicyError(f"{path} is not a search-recipe checkpoint ({str(exc).splitlines()[0]})") from None  # fmt: skip
     found = state.get("format") if isinstance(state, dict) else type(state).__name__
     if found != SEARCH_CHECKPOINT_FORMAT:
         raise PolicyError(f"{path}: expected a {SEARCH_CHECKPOINT_FORMAT!r} checkpoint, found "
                           f"{found!r}; resume it with the recipe that wrote it, or start a new --out")  # fmt: skip
+
     def fixed(d: dict) -> dict:  # what must not change: a run may go on with more RL, and
         rl_started = int(state.get("rl_iteration", 0)) > 0  # with other RL settings before it
-        return {k: v for k, v in d.items() if k != "rl_iterations" and (rl_started or not k.startswith("rl_"))}
+        return {k: v for k, v in d.items() if k != "rl_iterations" and (rl_started or not k.startswith("rl_"))}  # fmt: skip
 
     if fixed(state["recipe"]) != fixed(recipe.to_dict()):
         raise PolicyError(f"{path} was written by another search recipe; start a new --out")
@@ -320,10 +285,13 @@ def _load_checkpoint(out: Path, recipe: SearchRecipe) -> dict:
 
 
 def train_search(recipe: SearchRecipe, out: str | Path, *, seed: int = 0, resume: bool = False,
-                 progress_bar: bool = True) -> dict:  # fmt: skip
+                 progress_bar: bool = True, pool=None) -> dict:  # fmt: skip
     """Run (or resume) the recipe into ``out``: DAgger rounds, then PPO iterations; the last
-    round's or iteration's summary."""
+    round's or iteration's summary. With ``pool`` (a ``workers.Pool``) Ray workers play the
+    episodes (goal_collect.py); the run is the same."""
     import torch
+
+    from .goal_collect import Collector
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -344,16 +312,17 @@ def train_search(recipe: SearchRecipe, out: str | Path, *, seed: int = 0, resume
     policy.net = net.eval()  # the student plays with the weights being trained
     env = make_search_env(recipe, seed)
     ctx = _RunContext(out, recipe, seed, net, optimiser, run, progress_bar)
+    collector = Collector(policy, env, recipe, seed, pool, ctx.bar)
     try:
         summary = {}
         if run["round"] < recipe.rounds:
-            summary = _imitation(ctx, policy, env, data)
+            summary = _imitation(ctx, collector, data)
         if run["rl_iteration"] == 0:  # imitation alone: what RL adds is measured against it
             _save(out, IMITATION_POLICY, ctx.payload())
         if run["rl_iteration"] < recipe.rl_iterations:
             for group in optimiser.param_groups:
                 group["lr"] = recipe.rl_lr
-            summary = _reinforcement(ctx, policy, env)
+            summary = _reinforcement(ctx, collector)
         return summary
     finally:
         ctx.close()
@@ -367,7 +336,7 @@ class _RunContext:
         from torch.utils.tensorboard import SummaryWriter
         from tqdm import tqdm
 
-        self.out, self.recipe, self.seed, self.net, self.optimiser = out, recipe, seed, net, optimiser
+        self.out, self.recipe, self.seed, self.net, self.optimiser = out, recipe, seed, net, optimiser  # fmt: skip
         self.run = run
         self.writer = SummaryWriter(str(out / "tb"))
         left = (max(recipe.rounds - run["round"], 0) * recipe.episodes_per_round
@@ -399,17 +368,17 @@ class _RunContext:
         self.writer.close()
 
 
-def _imitation(ctx: _RunContext, policy: GoalMapPolicy, env, data) -> dict:
+def _imitation(ctx: _RunContext, collector: Collector, data) -> dict:
     import torch
 
     recipe, run, summary = ctx.recipe, ctx.run, {}
     disc = gaze_disc(recipe.net)
     for r in range(run["round"], recipe.rounds):
         started = time.perf_counter()
-        new, stats = play_round(policy, env, recipe, ctx.seed, r, progress=ctx.bar)
+        new, stats = collector.dagger_round(r)
         data = new if data is None else {k: np.concatenate([data[k], new[k]]) for k in data}
         torch.manual_seed(ctx.seed * 1000 + r)
-        losses = fit(ctx.net, ctx.optimiser, data, recipe, np.random.default_rng([ctx.seed, 11, r]), disc)
+        losses = fit(ctx.net, ctx.optimiser, data, recipe, np.random.default_rng([ctx.seed, 11, r]), disc)  # fmt: skip
         run["wall_s"] += time.perf_counter() - started
         run["round"] = r + 1
         summary = {"round": r + 1, "dataset": len(data["goal"]), **stats, **losses,
@@ -423,19 +392,16 @@ def _imitation(ctx: _RunContext, policy: GoalMapPolicy, env, data) -> dict:
     return summary
 
 
-def _reinforcement(ctx: _RunContext, policy: GoalMapPolicy, env) -> dict:
+def _reinforcement(ctx: _RunContext, collector: Collector) -> dict:
     import torch
 
-    from .goal_rl import play, update
-    from .train import episode_seed
+    from .goal_rl import update
 
     recipe, run, summary = ctx.recipe, ctx.run, {}
     disc = gaze_disc(recipe.net)
     for i in range(run["rl_iteration"], recipe.rl_iterations):
         started = time.perf_counter()
-        seeds = [episode_seed(ctx.seed, i * 1000 + e, stream=3) for e in range(recipe.rl_episodes)]
-        rollout = play(policy, env, seeds, np.random.default_rng([ctx.seed, 13, i]), recipe.rl_temperature)
-        ctx.bar.update(recipe.rl_episodes)
+        rollout = collector.rollout(i)
         torch.manual_seed(ctx.seed * 1000 + 500 + i)
         losses = update(ctx.net, ctx.optimiser, rollout, recipe, np.random.default_rng([ctx.seed, 17, i]),
                         disc, value_only=i < recipe.rl_value_warmup)  # fmt: skip

@@ -244,14 +244,15 @@ def _current_cluster() -> str | None:
 
 
 def run_batches(batches: Sequence[Batch], pool: Pool | None = None, progress: bool = True,
-                desc: str = "episodes") -> Outcome:  # fmt: skip
+                desc: str = "episodes", bar=None) -> Outcome:  # fmt: skip
     """Every job of every batch, in this process (``pool`` None) or as Ray tasks; results in
-    job order either way. A progress bar counts finished episodes."""
+    job order either way. A progress bar counts finished episodes: ``bar``, an open one that
+    counts more than these (a training run's), or one of its own."""
     from tqdm import tqdm
 
     total = sum(len(b.jobs) for b in batches)
     with tqdm(total=total, desc=desc, disable=not progress, dynamic_ncols=True, leave=False,
-              file=sys.stderr) as bar:  # fmt: skip
+              file=sys.stderr) if bar is None else contextlib.nullcontext(bar) as bar:  # fmt: skip
         if pool is None:
             return Outcome([_run_serial(b, bar) for b in batches])
         return _run_ray(batches, pool, bar)

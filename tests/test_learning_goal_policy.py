@@ -74,7 +74,7 @@ def test_teacher_labels_are_the_target_cell_in_the_body_frame():
     forward, left = (a.ravel() for a in cell_centres(cfg))
     # body at the origin facing +y: a target 3 m ahead and 0.9 m to its right
     goal, gaze = teacher_cells(policy, np.array([0.0, 0.0, math.pi / 2]), np.array([0.9, 3.0, 0.5]))
-    assert abs(forward[goal] - 3.0) <= cfg.out_cell / 2 and abs(left[goal] + 0.9) <= cfg.out_cell / 2
+    assert abs(forward[goal] - 3.0) <= cfg.out_cell / 2 and abs(left[goal] + 0.9) <= cfg.out_cell / 2  # fmt: skip
     assert gaze == goal  # within the look radius: look at it
     # 40 m behind: the window's back edge, straight behind; the look cell ~5 m towards it
     goal, gaze = teacher_cells(policy, np.zeros(3), np.array([-40.0, 0.0, 0.5]))
@@ -99,7 +99,7 @@ def test_exit_labels_lie_where_the_way_to_the_target_enters_unseen_space():
     obs, info = env.reset(seed=4)
     policy.reset(info)
     state, _ = policy.observe(obs, info)
-    behind = info["state"][:2] - 8.0 * np.array([math.cos(info["state"][2]), math.sin(info["state"][2])])
+    behind = info["state"][:2] - 8.0 * np.array([math.cos(info["state"][2]), math.sin(info["state"][2])])  # fmt: skip
     target = np.r_[behind, 0.5]  # 8 m behind the body, in space its first frame cannot see
     old, _ = teacher_cells(policy, info["state"], target, state, teacher="target")
     goal, gaze = teacher_cells(policy, info["state"], target, state, teacher="exit")
@@ -130,7 +130,7 @@ def test_the_policy_acts_from_its_body_sense_alone():
     action = policy.act(obs, info=sensed)  # nothing of the simulator's but what the body senses
     assert action.shape == (5,) and np.all(np.abs(action) <= 1.0)
     twin = policy.fork()
-    obs, *_ , info = env.step(action)
+    obs, *_, info = env.step(action)
     policy.act(obs, info=info)
     assert twin.smap.last_state is not None and policy.smap.last_state is not twin.smap.last_state
     assert set(policy.input_names) == set(INPUTS)
@@ -222,6 +222,7 @@ def test_egoseek_train_recipe_search_from_the_command_line(tmp_path, capsys):
     other = [a if a != "search" else "cpu" for a in args] + ["--teacher", "exit"]
     for argv, message in ((args[:-2] + ["--steps", "5"], "--recipe search takes --rounds"),
                           (args + ["--homes", "0"], "--homes must be positive"),
+                          (args + ["--workers", "0"], "--workers must be 1 or more, got 0"),
                           (other, "--teacher: only --recipe search takes these")):  # fmt: skip
         assert main(argv) == 2, argv
         err = capsys.readouterr().err

@@ -167,6 +167,35 @@ def test_fullbody_episodes_over_the_cluster_are_the_serial_ones(pool):
     assert run_fullbody(run, generators, policies, pool=pool) == serial
 
 
+def test_a_search_round_and_rollout_over_the_cluster_are_the_serial_ones(pool):
+    """``train --recipe search``'s episodes (goal_collect.py) over both nodes: a DAgger round's
+    dataset and a PPO rollout, bit for bit the ones played in this process."""
+    import numpy as np
+    import torch
+
+    from egoseek.learning.goal_collect import Collector
+    from egoseek.learning.goal_policy import GoalMapPolicy, build_net
+    from egoseek.learning.goal_train import SMOKE, make_search_env, policy_payload
+
+    recipe = dataclasses.replace(SMOKE, episodes_per_round=3, rl_episodes=2)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as in every worker: the same float results
+    torch.manual_seed(0)
+    policy = GoalMapPolicy(policy_payload(build_net(recipe.net), recipe, rounds=0, seed=0,
+                                          wall_s=0.0))  # fmt: skip
+    env = make_search_env(recipe, 0)
+    try:
+        serial, over = Collector(policy, env, recipe, 0), Collector(policy, env, recipe, 0, pool)
+        (data, stats), (theirs, their_stats) = serial.dagger_round(1), over.dagger_round(1)
+        assert stats == their_stats and all(np.array_equal(data[k], theirs[k]) for k in data)
+        rollout, their_rollout = serial.rollout(0), over.rollout(0)
+        for field in ("goal", "gaze", "logp", "value", "reward", "done"):
+            assert np.array_equal(getattr(rollout, field), getattr(their_rollout, field)), field
+    finally:
+        env.close()
+        torch.set_num_threads(threads)
+
+
 def test_cli_over_the_cluster_reruns_a_killed_workers_episode_and_gives_the_serial_ones(
     cluster, serial, tmp_path
 ):
