@@ -279,7 +279,11 @@ def _load_checkpoint(out: Path, recipe: SearchRecipe) -> dict:
         rl_started = int(state.get("rl_iteration", 0)) > 0  # with other RL settings before it
         return {k: v for k, v in d.items() if k != "rl_iterations" and (rl_started or not k.startswith("rl_"))}  # fmt: skip
 
-    if fixed(state["recipe"]) != fixed(recipe.to_dict()):
+    try:  # through the dataclass: a field added since takes its default
+        saved = SearchRecipe.from_dict(state["recipe"]).to_dict()
+    except (TypeError, ValueError, KeyError):
+        saved = None
+    if saved is None or fixed(saved) != fixed(recipe.to_dict()):
         raise PolicyError(f"{path} was written by another search recipe; start a new --out")
     return state
 

@@ -164,6 +164,7 @@ def test_the_recipe_trains_resumes_to_the_same_weights_and_evaluates(tmp_path):
     # the same recipe, resumed after its first round (as after a kill at a round's end) ...
     state = torch.load(split / "checkpoint.pt", weights_only=True)
     state["recipe"] = {**SMOKE.to_dict(), "rl_iterations": 0}
+    del state["recipe"]["net"]["go_keep"]  # written before a field was added: it takes its default
     torch.save(state, split / "checkpoint.pt")
     train_search(SearchRecipe.from_dict({**SMOKE.to_dict(), "rl_iterations": 1}), split, seed=3,
                  resume=True, progress_bar=False)  # fmt: skip
