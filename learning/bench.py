@@ -114,14 +114,17 @@ def _sync(device: str) -> None:
 
 def bench_scale(episodes: int = 6, workers: tuple[int, ...] = (1, 2), policy: str = "planner",
                 homes: int = 1, seed: int = 0, rounds: int = 3) -> dict:  # fmt: skip
-    """Evaluation episodes per second in this process (``--workers 1``, the baseline) and with
-    1, 2, ... episodes in flight on one local Ray of ``max(workers)`` CPUs, in one run.
+    """Evaluation episodes per second, and training's collection steps per second, in this
+    process (``--workers 1``, the baseline) and with 1, 2, ... episodes in flight on one local
+    Ray of ``max(workers)`` CPUs, in one run.
 
     The modes take turns, ``rounds`` times, and each keeps its fastest round: a machine shared
     with other work slows some rounds, and taking turns spreads that over every mode. Every mode
     is warmed up first (the env built, the home generated, the Ray workers started), so what is
     timed is steady playing, and every round must give the serial episodes. Ray's own cost per
-    episode is the time of one episode in flight over the in-process time."""
+    episode is the time of one episode in flight over the in-process time. Collection is the
+    CPU recipe's demonstration episodes (its ``planner`` teacher labelling every step, the
+    memory built, the frames stored) in ``homes`` training homes."""
     import os
 
     from .evaluate import cell_batch, summarise
@@ -131,41 +134,84 @@ def bench_scale(episodes: int = 6, workers: tuple[int, ...] = (1, 2), policy: st
     agent = load_policy(policy, seed=seed)
     cell = {"camera_height": 1.65, "placement": "no-cabinets", "homes": homes}
     timed = cell_batch(agent, episodes, seed=seed, **cell)
+    collect = _collect_batch(range(episodes), homes, seed)
     load = os.getloadavg()[0]
-    built = timed.setup()
+    built, teaching = timed.setup(), collect.setup()
     timed.play(built, timed.jobs[0])  # warm-up: the home, numba's compilation
-    best = {"in-process": float("inf"), **{n: float("inf") for n in workers}}
+    collect.play(teaching, collect.jobs[0])
     with ray_pool(max(workers), command="egoseek bench scale") as pool:
         warm = cell_batch(agent, max(workers), seed=seed + 1, **cell)
-        run_batches([warm], pool, progress=False)  # every worker builds the env once
-        for _ in range(rounds):
-            start = time.perf_counter()
-            serial = [timed.play(built, s) for s in timed.jobs]
-            best["in-process"] = min(best["in-process"], time.perf_counter() - start)
-            for n in workers:
-                start = time.perf_counter()
-                outcome = run_batches([timed], dataclasses.replace(pool, workers=n), progress=False)
-                best[n] = min(best[n], time.perf_counter() - start)
-                if outcome.results[0] != serial:
-                    raise RuntimeError(f"{n} Ray workers gave other episodes than the serial run")
+        run_batches(
+            [warm, _collect_batch(range(episodes, episodes + max(workers)), homes, seed)],
+            pool,
+            progress=False,
+        )
+        best, serial = _race(timed, built, pool, workers, rounds, lambda a, b: a == b)
+        collect_best, demos = _race(collect, teaching, pool, workers, rounds, _same_records)
     built.close()
     steps = sum(r.steps for r in serial)
-    rows = [_scale_row(mode, steps, episodes, wall) for mode, wall in best.items()]
+    collect_steps = sum(len(r.steps) for r in demos)
+    rows = [_scale_row(mode, steps, episodes, wall, collect_steps / collect_best[mode])
+            for mode, wall in best.items()]  # fmt: skip
     return {
         "results": rows,
         "speedup_2": round(best["in-process"] / best[2], 3) if 2 in best else None,
+        "collect_speedup_2": round(collect_best["in-process"] / collect_best[2], 3)
+        if 2 in best else None,
         "ray_overhead_ms_per_episode": round((best[1] - best["in-process"]) / episodes * 1e3, 1)
         if 1 in best else None,
         "policy": policy, "episodes": episodes, "rounds": rounds, "homes": homes,
         "success_rate": summarise(serial)["success_rate"],
+        "collect_steps": collect_steps, "collect_teacher": "planner",
         "load_average_1m_before": round(load, 2),
         "load_average_1m_after": round(os.getloadavg()[0], 2),
     }  # fmt: skip
 
 
-def _scale_row(mode, steps: int, episodes: int, wall_s: float) -> dict:
+def _collect_batch(episodes: range, homes: int, seed: int):
+    """The CPU recipe's demonstration episodes ``episodes`` (``train --recipe cpu``'s phase 0)
+    in ``homes`` training homes, as a ``workers.Batch``."""
+    from .actor_learner import TeachJob, teach_batch
+    from .sac_config import cpu
+    from .train import episode_seed
+
+    cfg = dataclasses.replace(cpu(), train_homes=homes)
+    jobs = [TeachJob(0, e, episode_seed(seed, e, stream=1), 1.0) for e in episodes]
+    return teach_batch(cfg, seed, True, {}, None, jobs)
+
+
+def _race(batch, built, pool, workers, rounds: int, same) -> tuple[dict, list]:
+    """The fastest wall time of each mode (in this process on ``built``, then ``n`` Ray
+    workers of ``pool`` for each ``n`` of ``workers``), taking turns; and the serial results.
+    A mode whose results differ from the serial ones (``same``) is an error."""
+    from .workers import run_batches
+
+    best = {"in-process": float("inf"), **{n: float("inf") for n in workers}}
+    for _ in range(rounds):
+        start = time.perf_counter()
+        serial = [batch.play(built, job) for job in batch.jobs]
+        best["in-process"] = min(best["in-process"], time.perf_counter() - start)
+        for n in workers:
+            start = time.perf_counter()
+            outcome = run_batches([batch], dataclasses.replace(pool, workers=n), progress=False)
+            best[n] = min(best[n], time.perf_counter() - start)
+            if not same(outcome.results[0], serial):
+                raise RuntimeError(f"{n} Ray workers gave other episodes than the serial run")
+    return best, serial
+
+
+def _same_records(a: list, b: list) -> bool:
+    """Whether two lists of ``Recorder``s hold the same episodes, array for array."""
+    import pickle
+
+    return len(a) == len(b) and all(
+        pickle.dumps(x) == pickle.dumps(y) for x, y in zip(a, b, strict=False)
+    )
+
+
+def _scale_row(mode, steps: int, episodes: int, wall_s: float, collect_steps_per_s: float) -> dict:
     in_process = mode == "in-process"
     return {"workers": 1 if in_process else mode, "ray": not in_process,
             "wall_s": round(wall_s, 3), "episodes_per_s": round(episodes / wall_s, 3),
             "eval_steps_per_s": round(steps / wall_s, 1),
-            "collect_steps_per_s": None}  # fmt: skip
+            "collect_steps_per_s": round(collect_steps_per_s, 1)}  # fmt: skip

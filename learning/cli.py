@@ -14,6 +14,8 @@ TRAIN_EXAMPLES = """examples:
   egoseek train --recipe cpu --out runs/cpu --resume             # continue an interrupted run
   egoseek train --recipe paper --steps 750000 --out runs/paper --device cuda   # Table 2 exactly
   egoseek train --recipe cpu --no-head --out runs/cpu-nohead     # the head-locked ablation
+  egoseek train --recipe cpu --workers 4 --out runs/cpu          # demonstrations, DAgger, RL rollouts on 4 Ray workers
+  egoseek train --recipe paper --workers 16 --device cuda --out runs/paper   # CPU actors, one GPU learner
   egoseek train --recipe search --out runs/search                # the learned searcher: DAgger, then PPO
   egoseek train --recipe search --no-head --out runs/search-nohead   # its head locked at -0.35 rad
   tensorboard --logdir runs/                                     # the scalars
@@ -67,7 +69,9 @@ Plays the same seeded episodes (one home, the planner) in this process and with 
 in flight on a local Ray of 2 workers, the modes taking turns for --rounds rounds, each keeping
 its fastest; every round must give the serial episodes. speedup_2: 2 workers' episodes/s over
 the in-process run's; ray_overhead_ms_per_episode: what Ray adds to an episode (1 in flight
-against in-process). collect_steps_per_s is null: training does not collect over Ray yet.
+against in-process). collect_steps_per_s: env steps per second of the CPU recipe's
+demonstration episodes (its planner teacher, the memory, the stored frames), timed the same way,
+collect_speedup_2 its 2 workers over in-process (docs/scale.md).
 Measure on a quiet machine: the JSON carries the load average before and after."""
 
 
@@ -122,6 +126,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     search.add_argument("--teacher", choices=("exit", "target"),
                         help="go labels: target (default: the target's cell) or exit (where the way "
                              "to the target enters unseen space on the student's own map)")  # fmt: skip
+    add_worker_arguments(train)
     train.set_defaults(func=_guarded(cmd_train))
 
     ev = commands.add_parser("eval", help="evaluate a policy with the paper's protocol",
@@ -174,7 +179,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     bt.add_argument("--json", action="store_true", help="print JSON")
     bt.set_defaults(func=_guarded(cmd_bench_train))
 
-    bs = bench.add_parser("scale", help="eval episodes per second in-process and over Ray workers",
+    bs = bench.add_parser("scale", help="eval episodes/s and collection steps/s in-process and over Ray workers",
                           epilog=SCALE_EXAMPLES, formatter_class=fmt)  # fmt: skip
     bs.add_argument("--episodes", type=int, default=6, help="timed episodes per round (6)")
     bs.add_argument("--rounds", type=int, default=3, help="rounds; each mode keeps its fastest (3)")
@@ -209,9 +214,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     cfg = RECIPES[args.recipe]()
     if args.steps is not None:
         cfg = dataclasses.replace(cfg, total_steps=args.steps)
-    progress = train(cfg, args.out, recipe=args.recipe, seed=args.seed, device=args.device,
-                     resume=args.resume, head_enabled=not args.no_head,
-                     progress_bar=not args.no_progress)  # fmt: skip
+    with pool_from_args(args, "egoseek train") as pool:  # --workers 1: no Ray
+        progress = train(cfg, args.out, recipe=args.recipe, seed=args.seed, device=args.device,
+                         resume=args.resume, head_enabled=not args.no_head,
+                         progress_bar=not args.no_progress, pool=pool)  # fmt: skip
     print(json.dumps({"out": str(args.out), "steps": progress.step, "episodes": progress.episode,
                       "wall_s": round(progress.wall_s, 1),
                       "policy": str(Path(args.out) / "policy.pt")}))  # fmt: skip

@@ -113,6 +113,11 @@ class Config:
     actor is not fine-tuned against a critic that has not learnt yet."""
     bc_weight: float = 0.0
     """Weight of the behaviour-cloning term (squared error to the demo action) in the actor loss."""
+    refresh_every: int = 100
+    """With ``train --workers N`` (actor-learner, ``actor_learner.py``): learner updates between
+    sending new actor weights to the rollout actors; each episode starts with the newest sent
+    (100: about one episode's updates at ``update_every`` 1, so an actor acts with weights at
+    most about two episodes old)."""
     eval_every: int = 10_000
     """Environment steps between evaluations (deterministic, fixed scenarios)."""
     eval_episodes: int = 10

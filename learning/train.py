@@ -4,7 +4,11 @@
 ``policy.pt`` (the actor alone, see policy.py), ``metrics.jsonl`` (one line per evaluation) and
 ``tb/`` (TensorBoard scalars).
 
-Resuming gives the same result as an uninterrupted run: every episode starts with
+With a ``pool`` (``train --workers N``) the episodes are played by Ray workers
+(``actor_learner.py``): the demonstrations and DAgger rounds are the serial ones, the SAC phase
+is an asynchronous actor-learner (seeded per episode, resumable, not bit for bit).
+
+In this process, resuming gives the same result as an uninterrupted run: every episode starts with
 ``env.reset(seed=episode_seed(seed, episode))``, checkpoints are taken only at episode ends, and a
 checkpoint holds the networks, the optimisers, the replay buffers and every random generator
 (numpy's for exploration, sampling and crops; torch's for the actor's noise).
@@ -73,6 +77,7 @@ class Progress:
     wall_s: float = 0.0
     successes: int = 0
     finished: int = 0
+    submitted: int = 0  # actor-learner episodes handed out (numbers their seeds; actor_learner.py)
 
 
 class Trainer:
@@ -80,9 +85,10 @@ class Trainer:
 
     def __init__(self, cfg: Config, out: str | Path, *, recipe: str = "custom", seed: int = 0,
                  device: str = "cpu", head_enabled: bool = True, progress_bar: bool = True,
-                 env_overrides: dict | None = None):  # fmt: skip
+                 env_overrides: dict | None = None, pool=None):  # fmt: skip
         self.cfg, self.out, self.recipe, self.seed = cfg, Path(out), recipe, seed
         self.head_enabled, self.progress_bar = head_enabled, progress_bar
+        self.pool = pool  # a workers.Pool: episodes played by Ray workers (actor_learner.py)
         self.env_overrides = env_overrides or {}
         self.agent = SacCurl(cfg, device=device, seed=seed)
         memory = {"memory_size": cfg.memory_size, "memory_vector_dim": vector_width(cfg)}
@@ -154,19 +160,23 @@ class Trainer:
         rounds (the student drives, the teacher labels), each followed by more cloning. With
         ``checkpoint``, a checkpoint after each phase (a resumed run skips the phases done);
         ``stop_after_phase`` ends after that many phases (to test resumption)."""
-        from .policy import LearnedPolicy
-        from .teachers import make_teacher
+        from .actor_learner import TeachJob, teach_batch
 
-        cfg, teacher = self.cfg, make_teacher(self.cfg.teacher, self.cfg)
+        cfg = self.cfg
         for phase in range(self.progress.imitation_phases, cfg.dagger_rounds + 1):
             student, beta, count = None, 1.0, cfg.demo_episodes
             first = 0 if phase == 0 else cfg.demo_episodes + (phase - 1) * cfg.dagger_episodes
             if phase > 0:
-                student = LearnedPolicy(self._policy_payload(), device=str(self.agent.device))
+                student = self._policy_payload()
                 beta, count = cfg.dagger_beta**phase, cfg.dagger_episodes
             label = "demonstrations" if phase == 0 else f"DAgger round {phase}"
-            for episode in self._bar(range(first, first + count), label):
-                self._teach(env, teacher, student, beta, episode_seed(self.seed, episode, stream=1))
+            jobs = [TeachJob(phase, e, episode_seed(self.seed, e, stream=1), beta)
+                    for e in range(first, first + count)]  # fmt: skip
+            batch = teach_batch(
+                cfg, self.seed, self.head_enabled, self.env_overrides, student, jobs
+            )
+            for record in self._play(batch, env, label):
+                record.into(self.demos)  # in episode order, whoever played them
             self._clone()
             self.progress.imitation_phases = phase + 1
             self.progress.wall_s = time.perf_counter() - self._started
@@ -176,32 +186,20 @@ class Trainer:
                 return
         self.progress.demos_done = True
 
-    def _teach(self, env, teacher, student, beta: float, seed: int) -> None:
-        """One episode into the demonstration buffer, every step labelled by ``teacher``; the
-        teacher's action is executed with probability ``beta``, else the student's."""
-        obs, info = env.reset(seed=seed)
-        teacher.reset(info)
-        memory = memory_builder(self.cfg)
-        self.demos.add_reset(newest_frame(obs, self.cfg), obs["mask"], obs["head"],
-                             memory=memory(obs, info, None))  # fmt: skip
-        if student is not None:
-            student.reset(info)
-        done = False
-        while not done:
-            label = teacher.act(obs, info=info)
-            use_teacher = student is None or self.rng.random() < beta
-            if student is not None:  # always asked: its memory must see every step
-                proposal = student.act(obs, deterministic=True, info=info)
-            action = label if use_teacher else proposal
-            executed = np.asarray(action, np.float32)
-            if student is not None:
-                student.last_action = executed
-            if hasattr(teacher, "last_action"):  # a teacher with a memory marks the same moves
-                teacher.last_action = executed
-            obs, reward, terminated, truncated, info = env.step(action)
-            self.demos.add_step(action, reward, terminated, newest_frame(obs, self.cfg), obs["mask"],
-                                obs["head"], expert=label, memory=memory(obs, info, action))  # fmt: skip
-            done = terminated or truncated
+    def _play(self, batch, env, label: str) -> list:
+        """The batch's episodes (``Recorder``s, in job order): in this process on ``env``, or
+        on the Ray workers of ``self.pool``."""
+        from .workers import run_batches
+
+        if self.pool is not None:
+            outcome = run_batches([batch], self.pool, self.progress_bar, desc=label)
+            if outcome.rerun:
+                from .evaluate import report_rerun
+
+                report_rerun(outcome.rerun)
+            return outcome.results[0]
+        built = batch.setup.build(env)  # the trainer's env, kept all run
+        return [batch.play(built, job) for job in self._bar(batch.jobs, label)]
 
     def _clone(self) -> None:
         for _ in self._bar(range(self.cfg.bc_pretrain_updates), "behaviour cloning"):
@@ -221,7 +219,10 @@ class Trainer:
         from torch.utils.tensorboard import SummaryWriter
 
         cfg = self.cfg
-        env = make_env(cfg, self.seed, self.head_enabled, **self.env_overrides)
+        # with a pool the workers own the envs that play; this process only evaluates
+        env = (
+            None if self.pool else make_env(cfg, self.seed, self.head_enabled, **self.env_overrides)
+        )
         writer = SummaryWriter(str(self.out / "tb"), purge_step=self.progress.step or None)
         started = self._started = time.perf_counter() - self.progress.wall_s
         bar = None
@@ -234,23 +235,36 @@ class Trainer:
                 self.save()
             bar = self._bar(None, "train", total=cfg.total_steps, initial=self.progress.step)
             next_checkpoint = _next_multiple(self.progress.step, cfg.checkpoint_every)
-            while self.progress.step < cfg.total_steps:
-                self._episode(env, writer, bar)
+            if self.pool is None:
+                episodes = self._serial_episodes(env, writer, bar)
+            else:
+                from .actor_learner import remote_episodes
+
+                episodes = remote_episodes(self, self.pool, writer, bar)
+            for _ in episodes:
                 self.progress.wall_s = time.perf_counter() - started
                 if self.progress.step >= next_checkpoint or self.progress.step >= cfg.total_steps:
                     self.save()
                     next_checkpoint = _next_multiple(self.progress.step, cfg.checkpoint_every)
                     if stop_at_step is not None and self.progress.step >= stop_at_step:
                         break
+            episodes.close()  # with a pool: ends the rollout actors
         finally:
             if bar is not None:
                 bar.close()
             writer.close()
-            env.close()
+            if env is not None:
+                env.close()
             if self._eval_env is not None:
                 self._eval_env.close()
                 self._eval_env = None
         return self.progress
+
+    def _serial_episodes(self, env, writer, bar):
+        """The SAC phase in this process: one episode after the other, yielding after each."""
+        while self.progress.step < self.cfg.total_steps:
+            self._episode(env, writer, bar)
+            yield
 
     def _episode(self, env, writer, bar) -> None:
         """One training episode (it ends early when ``total_steps`` is reached)."""
@@ -272,22 +286,45 @@ class Trainer:
                                  obs["head"], memory=packed)  # fmt: skip
             episode_return += float(reward)
             done = terminated or truncated
-            p.step += 1
-            bar.update(1)
-            if p.step >= cfg.learning_starts and p.step % cfg.update_every == 0:
-                # the actor steps every second update: keep each loss's latest value for logging
-                self._stats.update(self.agent.update(self.sample(), self.rng))
-                if p.step % cfg.log_every == 0:
-                    for k, v in self._stats.items():
-                        writer.add_scalar(f"train/{k}", v, p.step)
-            if p.step % cfg.eval_every == 0:
-                self._evaluate(writer)
+            self._after_step(writer, bar)
+        self._episode_end(done, episode_return, bool(info.get("success", False)), writer, bar)
+
+    def learn_episode(self, record, writer, bar) -> None:
+        """An episode a rollout actor played (a ``Recorder``): each step into the replay, then
+        what the serial loop does after a step; cut short at ``total_steps``."""
+        cfg, p = self.cfg, self.progress
+        self.replay.add_reset(*record.reset)
+        taken = 0
+        for step in record.steps:
+            if p.step >= cfg.total_steps:
+                break
+            self.replay.add_step(**step)
+            taken += 1
+            self._after_step(writer, bar)
+        self._episode_end(taken == len(record.steps), record.ret, record.success, writer, bar)
+
+    def _after_step(self, writer, bar) -> None:
+        """Count the step; the update, the losses' scalars and the evaluation that are due."""
+        cfg, p = self.cfg, self.progress
+        p.step += 1
+        bar.update(1)
+        if p.step >= cfg.learning_starts and p.step % cfg.update_every == 0:
+            # the actor steps every second update: keep each loss's latest value for logging
+            self._stats.update(self.agent.update(self.sample(), self.rng))
+            if p.step % cfg.log_every == 0:
+                for k, v in self._stats.items():
+                    writer.add_scalar(f"train/{k}", v, p.step)
+        if p.step % cfg.eval_every == 0:
+            self._evaluate(writer)
+
+    def _episode_end(self, done: bool, episode_return: float, success: bool, writer, bar) -> None:
+        p = self.progress
         p.episode += 1
         if done:
             p.finished += 1
-            p.successes += int(bool(info.get("success", False)))
+            p.successes += int(success)
             writer.add_scalar("episode/return", episode_return, p.step)
-            writer.add_scalar("episode/success", float(bool(info.get("success", False))), p.step)
+            writer.add_scalar("episode/success", float(success), p.step)
             bar.set_postfix(ep=p.episode, success=f"{p.successes / max(1, p.finished):.2f}")
 
     def _evaluate(self, writer) -> None:
@@ -340,10 +377,12 @@ def _next_multiple(step: int, every: int) -> int:
 
 def train(cfg: Config, out: str | Path, *, recipe: str = "custom", seed: int = 0,
           device: str = "cpu", resume: bool = False, head_enabled: bool = True,
-          progress_bar: bool = True, env_overrides: dict | None = None) -> Progress:  # fmt: skip
-    """Train a policy into ``out`` (see the module docstring); ``resume`` continues a run."""
+          progress_bar: bool = True, env_overrides: dict | None = None,
+          pool=None) -> Progress:  # fmt: skip
+    """Train a policy into ``out`` (see the module docstring); ``resume`` continues a run.
+    ``pool`` (a ``workers.Pool``): episodes played by Ray workers (actor_learner.py)."""
     trainer = Trainer(cfg, out, recipe=recipe, seed=seed, device=device, head_enabled=head_enabled,
-                      progress_bar=progress_bar, env_overrides=env_overrides)  # fmt: skip
+                      progress_bar=progress_bar, env_overrides=env_overrides, pool=pool)  # fmt: skip
     if resume:
         if not (Path(out) / CHECKPOINT).is_file():
             raise FileNotFoundError(f"--resume: no {CHECKPOINT} in {out}; start without --resume")

@@ -445,13 +445,17 @@ def test_a_run_interrupted_between_dagger_rounds_resumes_to_the_same_policy(tmp_
 
 
 def test_replay_maps_equal_what_the_policy_builds(tmp_path):
+    from egoseek.learning.actor_learner import teach_episode
     from egoseek.learning.teachers import make_teacher
 
     policy = memory_policy(tmp_path)
     cfg = policy.config
     trainer = Trainer(cfg, tmp_path / "run", recipe="cpu", progress_bar=False)
     env = make_env(cfg, seed=0)
-    trainer._teach(env, make_teacher("frontier-simple"), policy, 0.0, seed=5)  # the student drives
+    # the student drives (beta 0)
+    record = teach_episode(env, make_teacher("frontier-simple"), policy, 0.0, seed=5,
+                           rng=np.random.default_rng(0), cfg=cfg)  # fmt: skip
+    record.into(trainer.demos)
     n = trainer.demos.written
     # the same episode again, the stored actions replayed: a fresh memory builds the same maps
     obs, info = env.reset(seed=5)

@@ -266,3 +266,86 @@ def test_one_worker_plays_in_this_process_without_importing_ray():
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     assert json.loads(run.stdout.splitlines()[-1]) == []
+
+
+# -- training over workers (learning/actor_learner.py) ---------------------------------------
+
+
+def tiny(recipe, **overrides):
+    """A recipe with narrow networks in one home, short episodes (tests/test_learning_train.py's)."""
+    from egoseek.learning.sac_config import cpu, paper
+
+    small = dict(hidden_dim=16, latent_dim=8, conv_filters=4, train_homes=1, eval_episodes=1,
+                 log_every=10, max_steps=15)  # fmt: skip
+    return dataclasses.replace({"cpu": cpu, "paper": paper}[recipe](), **{**small, **overrides})
+
+
+def test_demonstrations_and_dagger_over_the_cluster_fill_the_serial_buffer(pool, tmp_path):
+    """Demonstrations and a DAgger round (the student drives half the steps) played as Ray
+    tasks over both nodes: the demonstration buffer is the serial run's, array for array, and
+    so is the policy cloned from it."""
+    import numpy as np
+    import torch
+
+    from egoseek.learning.train import Trainer, make_env
+
+    torch.set_num_threads(1)  # as in the workers: the student acts bit for bit the same
+    cfg = tiny("cpu", demo_episodes=2, dagger_rounds=1, dagger_episodes=2, bc_pretrain_updates=3,
+               batch_size=8, memory_size=16, memory_cell=0.5)  # fmt: skip
+    serial = Trainer(cfg, tmp_path / "serial", recipe="cpu", progress_bar=False)
+    env = make_env(cfg, seed=0)
+    serial.collect_demos(env)
+    env.close()
+    ray_run = Trainer(cfg, tmp_path / "ray", recipe="cpu", progress_bar=False, pool=pool)
+    ray_run.collect_demos(None)
+    assert serial.demos.written > 4  # 4 episodes, each a reset and its steps
+    a, b = serial.demos.state_dict(), ray_run.demos.state_dict()
+    for key, value in a["arrays"].items():
+        np.testing.assert_array_equal(value, b["arrays"][key], err_msg=key)
+    taught = a["arrays"]["has_next"]
+    assert (a["arrays"]["action"][taught] != a["arrays"]["expert"][taught]).any()  # student steps
+    for key, value in serial.agent.actor.state_dict().items():
+        assert torch.equal(value, ray_run.agent.actor.state_dict()[key]), key
+
+
+def test_actor_learner_over_the_cluster_trains_logs_and_resumes(pool, tmp_path):
+    """The paper's recipe (tiny) as actor-learner: two rollout actors, one per node, send
+    episodes; the learner updates once per step after learning_starts, logs, evaluates, and a
+    run stopped at its first checkpoint resumes from the saved step to the end."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from egoseek.learning.checkpoint import load_checkpoint
+    from egoseek.learning.train import Trainer, train
+
+    cfg = tiny("paper", total_steps=60, learning_starts=30, batch_size=4, checkpoint_every=30,
+               eval_every=60, refresh_every=5)  # fmt: skip
+    first = Trainer(cfg, tmp_path, recipe="paper", progress_bar=False, pool=pool)
+    first.run(stop_at_step=30)
+    saved = load_checkpoint(tmp_path / "checkpoint.pt")["progress"]
+    assert 30 <= saved["step"] < 60 and saved["submitted"] >= saved["episode"] + 1
+    resumed = train(cfg, tmp_path, recipe="paper", resume=True, progress_bar=False, pool=pool)
+    assert resumed.step == 60 and resumed.submitted > saved["submitted"]
+    state = load_checkpoint(tmp_path / "checkpoint.pt")
+    assert state["agent"]["updates"] == 60 - 30 + 1  # steps 30..60, as the serial loop
+    assert state["replay"]["written"] == 60 + resumed.episode  # one slot per observation
+    scalars = EventAccumulator(str(tmp_path / "tb"))
+    scalars.Reload()
+    assert {"train/critic_loss", "train/actor_loss", "eval/success_rate",
+            "episode/return"} <= set(scalars.Tags()["scalars"])  # fmt: skip
+    lines = (tmp_path / "metrics.jsonl").read_text().splitlines()
+    assert json.loads(lines[-1])["step"] == 60
+
+
+def test_train_bad_worker_flags_get_one_line(tmp_path, capsys):
+    closed = f"127.0.0.1:{free_port()}"
+    train = ["train", "--recipe", "cpu", "--out", str(tmp_path / "run"), "--no-progress"]
+    for args, says in (
+        (["--workers", "0"], "--workers must be 1 or more, got 0"),
+        (["--workers", "2", "--address", closed], f"--address {closed}: no Ray cluster answers"),
+    ):
+        before = descendants(os.getpid())
+        assert main([*train, *args]) == 2
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1 and says in lines[0], lines
+        assert descendants(os.getpid()) == before
+    assert not (tmp_path / "run").exists()
