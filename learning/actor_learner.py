@@ -214,7 +214,8 @@ def rollout_episode(env, actor, cfg, seed: int, episode: int, explore: bool) -> 
 
 
 class RolloutActor:
-    """A Ray actor: an env and a copy of the learner's actor network (one torch thread)."""
+    """A Ray actor: an env and a copy of the learner's actor network (one torch thread); all an
+    episode needs comes with the call, so a fresh actor can play any episode."""
 
     def __init__(self, cfg, seed: int, head_enabled: bool, env_overrides: dict):
         import torch
@@ -245,38 +246,58 @@ def actor_weights(agent) -> dict:
 
 def remote_episodes(trainer, pool, writer, bar) -> Iterator[None]:
     """The SAC phase as actor-learner: yields after each episode the learner took in (the
-    caller checkpoints there); the actors end when the generator is closed."""
+    caller checkpoints there); the actors end when the generator is closed. An actor that died
+    (``kill -9``, a lost node) is replaced and its episode played again, up to ``RETRIES``."""
+    from .workers import RETRIES
+
     ray, cfg, p = pool.ray, trainer.cfg, trainer.progress
     options = {"memory": pool.memory_per_task} if pool.memory_per_task else {}
-    # an actor that died is restarted by Ray and its episode played again (everything an
-    # episode needs travels with the call)
-    remote = ray.remote(num_cpus=1, max_restarts=-1, max_task_retries=3)(RolloutActor)
-    actors = [remote.options(**options).remote(cfg, trainer.seed, trainer.head_enabled,
-                                               trainer.env_overrides)
-              for _ in range(pool.workers)]  # fmt: skip
-    version, weights = 0, [ray.put(actor_weights(trainer.agent))]
-    refreshed_at = trainer.agent.updates
-    running: dict[Any, Any] = {}
+    remote = ray.remote(num_cpus=1, max_restarts=0)(RolloutActor).options(**options)
 
-    def submit(actor) -> None:
-        explore = p.step < cfg.learning_starts
-        running[actor.play.remote(p.submitted, explore, version, weights)] = actor
+    def start():
+        return remote.remote(cfg, trainer.seed, trainer.head_enabled, trainer.env_overrides)
+
+    actors = [start() for _ in range(pool.workers)]
+    version, weights = 0, [ray.put(actor_weights(trainer.agent))]
+    refreshed_at, rerun, tries = trainer.agent.updates, 0, 0
+    running: dict[Any, tuple[Any, int, bool]] = {}  # ref -> (actor, episode, explore)
+
+    def submit(actor, episode: int, explore: bool) -> None:
+        running[actor.play.remote(episode, explore, version, weights)] = (actor, episode, explore)
+
+    def submit_next(actor) -> None:
+        submit(actor, p.submitted, p.step < cfg.learning_starts)
         p.submitted += 1
 
     try:
         for actor in actors:
-            submit(actor)
+            submit_next(actor)
         while p.step < cfg.total_steps:
             [ref], _ = ray.wait(list(running), num_returns=1)
-            actor = running.pop(ref)
-            record = ray.get(ref)
+            actor, episode, explore = running.pop(ref)
+            try:
+                record = ray.get(ref)
+            except ray.exceptions.RayActorError:
+                tries += 1
+                if tries > RETRIES * pool.workers:
+                    raise
+                actors[actors.index(actor)] = actor = start()
+                rerun += 1
+                submit(actor, episode, explore)
+                continue
             trainer.learn_episode(record, writer, bar)
             if trainer.agent.updates - refreshed_at >= cfg.refresh_every:
                 version, weights = version + 1, [ray.put(actor_weights(trainer.agent))]
                 refreshed_at = trainer.agent.updates
             if p.step < cfg.total_steps:
-                submit(actor)
+                submit_next(actor)
             yield
     finally:
         for actor in actors:
             ray.kill(actor)
+        if rerun:
+            import sys
+
+            plural = "episode" if rerun == 1 else "episodes"
+            print(f"egoseek train: a rollout actor died; started another and re-ran {rerun} "
+                  f"{plural} (each from its own seed)", file=sys.stderr)  # fmt: skip

@@ -22,7 +22,9 @@ TRAIN_EXAMPLES = """examples:
 
 Writes OUT/checkpoint.pt (resumable), OUT/policy.pt (the policy: pass it to --policy), OUT/tb/
 (TensorBoard) and OUT/metrics.jsonl (periodic evaluations). A resumed run gives the same result
-as an uninterrupted one."""
+as an uninterrupted one. --workers N plays the episodes on Ray workers: the demonstrations and
+DAgger rounds are the serial ones, the SAC phase is an actor-learner, seeded per episode but
+not bit for bit the serial run (docs/scale.md)."""
 
 EVAL_EXAMPLES = """examples:
   egoseek eval --policy default --episodes 100 --camera-height 1.65 --placement no-cabinets --seed 0 --json

@@ -31,9 +31,9 @@ RAY_INSTALL = "pip install 'egoseek[ray]'"
 MIN_RAY = (2, 40)
 """The oldest Ray accepted (with everything of :data:`RAY_NEEDS`); the `ray` extra pins the one
 the tests run with, 2.61.0."""
-RAY_NEEDS = ("init", "shutdown", "remote", "put", "get", "wait", "cluster_resources",
+RAY_NEEDS = ("init", "shutdown", "remote", "put", "get", "wait", "kill", "cluster_resources",
              "exceptions.WorkerCrashedError", "exceptions.NodeDiedError",
-             "exceptions.OutOfMemoryError")  # fmt: skip
+             "exceptions.OutOfMemoryError", "exceptions.RayActorError")  # fmt: skip
 """What this module uses of Ray; a Ray without one of them is refused at start."""
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
 """One thread per worker: Ray runs one episode per CPU, more threads would only compete."""

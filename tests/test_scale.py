@@ -336,6 +336,29 @@ def test_actor_learner_over_the_cluster_trains_logs_and_resumes(pool, tmp_path):
     assert json.loads(lines[-1])["step"] == 60
 
 
+def test_a_rollout_actor_killed_mid_episode_is_replaced_and_the_run_ends(pool, tmp_path, capfd):
+    """kill -9 of a rollout actor while it plays: the learner starts another actor, plays that
+    episode again, says so, and trains to the end."""
+    from egoseek.learning.train import Trainer
+
+    cfg = tiny("paper", total_steps=60, learning_starts=30, batch_size=4, checkpoint_every=60,
+               eval_every=60)  # fmt: skip
+    trainer = Trainer(cfg, tmp_path, recipe="paper", progress_bar=False, pool=pool)
+    run = threading.Thread(target=trainer.run)
+    run.start()
+    victim = None
+    while victim is None and run.is_alive():
+        victim = next((pid for pid, (_, _, cmd) in processes().items()
+                       if cmd.startswith("ray::RolloutActor.play")), None)  # fmt: skip
+        time.sleep(0.05)
+    assert victim is not None, "the run ended before an actor was seen playing"
+    os.kill(victim, signal.SIGKILL)
+    run.join(300)
+    assert not run.is_alive() and trainer.progress.step == 60
+    err = capfd.readouterr().err
+    assert "a rollout actor died; started another and re-ran 1 episode" in err, err
+
+
 def test_train_bad_worker_flags_get_one_line(tmp_path, capsys):
     closed = f"127.0.0.1:{free_port()}"
     train = ["train", "--recipe", "cpu", "--out", str(tmp_path / "run"), "--no-progress"]
