@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .train import episode_seed, make_env, memory_builder, newest_frame
+from .train_env import episode_seed, make_env, memory_builder, newest_frame
 
 RL_STREAM = 2
 """``episode_seed``'s stream for the actor-learner's episodes (0: serial SAC, 1: demos)."""

@@ -26,44 +26,14 @@ import numpy as np
 
 from .checkpoint import load_checkpoint
 from .memory import vector_width
-from .policy import network_obs, policy_payload, preprocess_depth
+from .policy import network_obs, policy_payload
 from .replay import FrameReplay, concat_batches
 from .sac_config import Config
 from .sac_curl import SacCurl
+from .train_env import episode_seed, make_env, memory_builder, newest_frame
 
 CHECKPOINT = "checkpoint.pt"
 POLICY = "policy.pt"
-TRAIN_PLACEMENT = "everywhere"  # section 6.1: targets on any surface, cabinets included
-
-
-def episode_seed(seed: int, episode: int, stream: int = 0) -> int:
-    """The reset seed of training episode ``episode`` (independent of interruptions);
-    ``stream`` 1 numbers the demonstration episodes."""
-    return int(np.random.SeedSequence([seed, stream, episode]).generate_state(1)[0])
-
-
-def make_env(cfg: Config, seed: int, head_enabled: bool = True, **overrides):
-    """A SearchEnv at the recipe's frame size with the paper's training randomisation."""
-    from egoseek.sim import SearchEnv
-
-    kwargs = dict(
-        scene=list(range(cfg.train_homes)),
-        scene_cache=cfg.train_homes,
-        image_size=cfg.image_size,
-        history=cfg.history,
-        placement=TRAIN_PLACEMENT,
-        randomize_height=True,
-        head_enabled=head_enabled,
-        seed=seed,
-        max_steps=cfg.max_steps,
-    )
-    kwargs.update(overrides)
-    return SearchEnv(**kwargs)
-
-
-def newest_frame(obs: dict, cfg: Config) -> np.ndarray:
-    """The uint8 frame the replay stores for an observation (its newest depth frame)."""
-    return preprocess_depth(np.asarray(obs["depth"][:1]), cfg.image_size, cfg.pool)[0]
 
 
 @dataclass
@@ -352,23 +322,6 @@ class Trainer:
         return tqdm(
             iterable, desc=desc, disable=not self.progress_bar, dynamic_ncols=True, **kwargs
         )
-
-
-def memory_builder(cfg: Config):
-    """A fresh per-episode memory for a replay: ``(obs, info, last action) -> (packed map,
-    vector)``, or ``-> None`` when the recipe has no memory."""
-    if not cfg.memory_size:
-        return lambda obs, info, last_action: None
-    from .memory import EgoMemory
-
-    builder = EgoMemory.for_config(cfg)
-
-    def observe(obs, info, last_action):
-        state = info["body"].state(obs["head"])
-        packed = builder.observe(obs["depth"][0], obs["mask"], state, last_action)
-        return packed, builder.vector.copy()
-
-    return observe
 
 
 def _next_multiple(step: int, every: int) -> int:

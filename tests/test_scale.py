@@ -372,3 +372,20 @@ def test_train_bad_worker_flags_get_one_line(tmp_path, capsys):
         assert len(lines) == 1 and says in lines[0], lines
         assert descendants(os.getpid()) == before
     assert not (tmp_path / "run").exists()
+
+
+def test_training_without_workers_never_imports_ray(tmp_path):
+    """The serial path (``--workers 1``): demonstrations, a DAgger round and SAC steps in this
+    process, and no ``ray`` module loaded."""
+    code = ("import dataclasses, json, sys\n"
+            "from egoseek.learning.sac_config import cpu\n"
+            "from egoseek.learning.train import train\n"
+            "cfg = dataclasses.replace(cpu(), hidden_dim=16, latent_dim=8, conv_filters=4,\n"
+            "    train_homes=1, eval_episodes=1, max_steps=10, demo_episodes=1, dagger_rounds=1,\n"
+            "    dagger_episodes=1, bc_pretrain_updates=2, batch_size=8, memory_size=16,\n"
+            "    memory_cell=0.5, total_steps=12, eval_every=12, checkpoint_every=12)\n"
+            f"assert train(cfg, {str(tmp_path)!r}, progress_bar=False).step == 12\n"
+            "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] == 'ray')))")  # fmt: skip
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout.splitlines()[-1]) == []
