@@ -46,22 +46,31 @@ class Recorder:
     steps: list[dict] = field(default_factory=list)
     ret: float = 0.0
     success: bool = False
-    done: bool = False  # ended by the env (not cut short)
 
     def add_reset(self, frame, mask, head, memory=None) -> None:
-        self.reset = (frame, mask, head, memory)
+        self.reset = (_copy(frame), _copy(mask), _copy(head), _copy(memory))
 
     def add_step(self, action, reward, terminated, frame, mask, head, expert=None,
                  memory=None) -> None:  # fmt: skip
         self.steps.append(dict(action=np.asarray(action, np.float32).copy(), reward=reward,
-                               terminated=terminated, frame=frame, mask=mask, head=head,
-                               expert=expert, memory=memory))  # fmt: skip
+                               terminated=terminated, frame=_copy(frame), mask=_copy(mask),
+                               head=_copy(head), expert=_copy(expert), memory=_copy(memory)))  # fmt: skip
 
     def into(self, replay) -> None:
         """Write the whole episode into ``replay``."""
         replay.add_reset(*self.reset)
         for step in self.steps:
             replay.add_step(**step)
+
+
+def _copy(value):
+    """An array (or a tuple of them) copied: the env and the memory may reuse their buffers,
+    which a replay copies at once but a Recorder keeps until later."""
+    if value is None:
+        return None
+    if isinstance(value, tuple):
+        return tuple(np.array(v, copy=True) for v in value)
+    return np.array(value, copy=True)
 
 
 def episode_rng(seed: int, phase: int, episode: int) -> np.random.Generator:
@@ -209,7 +218,7 @@ def rollout_episode(env, actor, cfg, seed: int, episode: int, explore: bool) -> 
                         obs["head"], memory=packed)  # fmt: skip
         record.ret += float(reward)
         done = terminated or truncated
-    record.success, record.done = bool(info.get("success", False)), True
+    record.success = bool(info.get("success", False))
     return record
 
 
