@@ -1,5 +1,6 @@
 """``egoseek bench train`` (update cost of each recipe, env throughput) and ``egoseek bench scale``
-(episodes per second in-process and over Ray workers), each measured against a baseline in one run."""
+(evaluation episodes and training's collection steps per second, in-process and over Ray
+workers), each measured against a baseline in one run."""
 
 from __future__ import annotations
 

@@ -129,7 +129,9 @@ class Trainer:
         """Imitation of the frontier searcher: demonstrations, behaviour cloning, then DAgger
         rounds (the student drives, the teacher labels), each followed by more cloning. With
         ``checkpoint``, a checkpoint after each phase (a resumed run skips the phases done);
-        ``stop_after_phase`` ends after that many phases (to test resumption)."""
+        ``stop_after_phase`` ends after that many phases (to test resumption). The episodes
+        are played on ``env`` or, with a pool, by its Ray workers (``env`` unused, may be None):
+        each draws from its own stream, so the buffer is the same either way."""
         from .actor_learner import TeachJob, teach_batch
 
         cfg = self.cfg
