@@ -280,7 +280,7 @@ def tiny(recipe, **overrides):
     return dataclasses.replace({"cpu": cpu, "paper": paper}[recipe](), **{**small, **overrides})
 
 
-def test_demonstrations_and_dagger_over_the_cluster_fill_the_serial_buffer(pool, tmp_path):
+def test_demonstrations_and_dagger_over_the_cluster_fill_the_serial_buffer(pool, tmp_path, request):
     """Demonstrations and a DAgger round (the student drives half the steps) played as Ray
     tasks over both nodes: the demonstration buffer is the serial run's, array for array, and
     so is the policy cloned from it."""
@@ -289,7 +289,9 @@ def test_demonstrations_and_dagger_over_the_cluster_fill_the_serial_buffer(pool,
 
     from egoseek.learning.train import Trainer, make_env
 
+    threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as in the workers: the student acts bit for bit the same
+    request.addfinalizer(lambda: torch.set_num_threads(threads))
     cfg = tiny("cpu", demo_episodes=2, dagger_rounds=1, dagger_episodes=2, bc_pretrain_updates=3,
                batch_size=8, memory_size=16, memory_cell=0.5)  # fmt: skip
     serial = Trainer(cfg, tmp_path / "serial", recipe="cpu", progress_bar=False)
