@@ -23,6 +23,7 @@ the map is what the camera saw, and the decision is the network's. The policy fi
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import asdict, dataclass, fields
 
@@ -250,6 +251,7 @@ class GoalMapPolicy:
         self.smap = SearchMap(self.config.map_size, self.config.cell)
         self.last_action = np.zeros(5, np.float32)
         self.last_odometry: np.ndarray | None = None
+        self.sidesteps = True  # the body's (info["body"]): False, the executor turns and walks
         self.zeroed: frozenset[str] = frozenset()
         self.last_choice: dict | None = None  # the last step's cells and value (viewer, tests)
         self.goal_logits: np.ndarray | None = None  # the last choice's go scores
@@ -280,6 +282,7 @@ class GoalMapPolicy:
         body, state = sensed_state(obs, info, self.source or "the learned searcher")
         if body.body_radius is not None:
             self.smap.body_radius = float(body.body_radius)
+        self.sidesteps = body.sidesteps
         from_odometry = body.action_from_odometry and not body.blocked
         if from_odometry and self.last_odometry is not None:  # policy.py: LearnedPolicy.prepare
             self.last_action = executed_action(self.last_odometry, state)
@@ -334,10 +337,13 @@ class GoalMapPolicy:
         goal_xy = cell_point(self.config, state, goal_cell)
         gaze_xy = cell_point(self.config, state, gaze_cell)
         self.smap.goal = goal_xy if chosen is None else cell_point(self.config, state, chosen)
+        executor = self.executor
+        if not self.sidesteps and executor.lateral:
+            executor = dataclasses.replace(executor, lateral=False)
         if self.head_enabled:
-            action = step_towards(self.smap, state, goal_xy, gaze_xy, self.executor)
+            action = step_towards(self.smap, state, goal_xy, gaze_xy, executor)
         else:
-            action = step_towards(self.smap, state, goal_xy, goal_xy, self.executor)
+            action = step_towards(self.smap, state, goal_xy, goal_xy, executor)
             action[3:] = 0.0
         self.last_action = action
         return action.copy()

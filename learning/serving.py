@@ -74,7 +74,8 @@ class PolicyServer:
         info = None
         if state.size:
             body = BodySense.of_state(state, blocked=bool(req.blocked), action_from_odometry=True,
-                                      body_radius=req.body_radius or None)  # fmt: skip
+                                      body_radius=req.body_radius or None,
+                                      sidesteps=req.sidesteps)  # fmt: skip
             info = {"body": body}
         policy = self._served_policy(int(req.episode), req.imagine)
         return ActReply(action=self._act(obs, bool(req.deterministic), info, policy))

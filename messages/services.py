@@ -39,7 +39,9 @@ class ActRequest(Message):
     a few cycles although its plan asked it to (the replanner's bumper,
     ``ReplannerConfig.stuck_cycles``): the memory marks an obstacle ahead. ``body_radius``: the
     radius (m) of the body being driven, when wider than the abstract agent's (fetch's base):
-    the memory's path hint keeps its clearance; 0 = the policy's own.
+    the memory's path hint keeps its clearance; 0 = the policy's own. ``sidesteps``: the body
+    can step sideways (False: fetch's base; the plans drop sideways moves, so the policy plans
+    turns and forward steps).
     """
 
     depth: NDArray = ndarray("float32", (None, None, None))
@@ -52,6 +54,7 @@ class ActRequest(Message):
     imagine: str = ""
     blocked: bool = False
     body_radius: float = 0.0
+    sidesteps: bool = True
 
 
 @message("egoseek/ActReply")

@@ -116,14 +116,15 @@ def run_episode(
     base = env.agent_config or AgentConfig()
     radius = plan_radius(generator, base.body_radius)  # plans free for the footprint (and its sway)
     agent = AbstractAgent(env.scene.free_space, replace(base, body_radius=radius))
+    sideways = generator.holonomic if sidesteps is None else sidesteps
     replanner = Replanner(
         env.render_state,
-        policy_callable(policy, body_radius=radius),
-        abstract_step(agent, generator.holonomic if sidesteps is None else sidesteps),
+        policy_callable(policy, body_radius=radius, sidesteps=sideways),
+        abstract_step(agent, sideways),
         generator,
         config,
         clearance=env.scene.free_space.clearance,
-        imagination=imagination_copies(policy, body_radius=radius)
+        imagination=imagination_copies(policy, body_radius=radius, sidesteps=sideways)
         if imagine_with_copies or getattr(policy, "needs_state", False)
         else None,
     )

@@ -300,9 +300,11 @@ class PolicyClient:
     rollout's policy, acting on a copy of that memory (``ActRequest.imagine``).
     """
 
-    def __init__(self, call: Callable[[ActRequest], ActReply], body_radius: float) -> None:
+    def __init__(self, call: Callable[[ActRequest], ActReply], body_radius: float,
+                 sidesteps: bool = True) -> None:  # fmt: skip
         self.call = call
         self.body_radius = body_radius
+        self.sidesteps = sidesteps
         self.episode = 0
 
     def __call__(self, obs: dict, state: np.ndarray) -> np.ndarray:
@@ -314,7 +316,7 @@ class PolicyClient:
         req = ActRequest(depth=obs["depth"], mask_features=obs["mask"], tilt=tilt, pan=pan,
                          state=np.asarray(state, np.float64), episode=self.episode,
                          imagine=imagine, blocked=bool(obs.get("blocked", False)),
-                         body_radius=self.body_radius)  # fmt: skip
+                         body_radius=self.body_radius, sidesteps=self.sidesteps)  # fmt: skip
         return np.asarray(self.call(req).action, np.float64)
 
     def imagination(self) -> Callable[[dict, np.ndarray], np.ndarray]:
@@ -356,7 +358,10 @@ def build_replanner(
     )
     world = load_scene(scene) if isinstance(scene, str) else make_home(int(scene))
     radius = plan_radius(generator)  # plans, path hints: fit it
-    policy = PolicyClient(lambda req: act_client.call(req, timeout=timeout), radius)
+    sideways = {"auto": generator.holonomic, "yes": True, "no": False}.get(sidesteps)
+    if sideways is None:
+        raise ValueError(f"sidesteps must be auto, yes or no; got {sidesteps!r}")
+    policy = PolicyClient(lambda req: act_client.call(req, timeout=timeout), radius, sideways)
 
     def reset_episode() -> tuple[int, np.ndarray]:
         pose = reset_client.call(Empty(), timeout=max(timeout, 30.0))
@@ -364,9 +369,6 @@ def build_replanner(
         return pose.episode, np.array([pose.x, pose.y, pose.yaw, pose.height, 0.0, 0.0])
 
     agent = AbstractAgent(world.free_space, AgentConfig(body_radius=radius))
-    sideways = {"auto": generator.holonomic, "yes": True, "no": False}.get(sidesteps)
-    if sideways is None:
-        raise ValueError(f"sidesteps must be auto, yes or no; got {sidesteps!r}")
     replanner = Replanner(
         render, policy, abstract_step(agent, sideways), generator, config,
         clearance=world.free_space.clearance, features=mask_features, imagination=policy.imagination,

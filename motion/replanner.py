@@ -320,25 +320,29 @@ class Replanner:
         return self._execute(plan, actions, chunk, requery=False, queries=1)
 
 
-def policy_callable(policy, deterministic: bool = True, body_radius: float | None = None) -> Policy:
+def policy_callable(policy, deterministic: bool = True, body_radius: float | None = None,
+                    sidesteps: bool = True) -> Policy:  # fmt: skip
     """Adapt an ``egoseek.learning`` policy (``act(obs, deterministic, info)``) to ``Policy``.
     The character's motion is not the abstract agent's, so a policy with a memory takes its last
     action from the states it is called at (``action_from_odometry``), unless the observation
     says the body was ``blocked`` (``ReplannerConfig.stuck_cycles``). ``body_radius`` (the
-    plans' radius, when wider than the abstract agent's): its memory's path hint keeps it."""
+    plans' radius, when wider than the abstract agent's): its memory's path hint keeps it.
+    ``sidesteps`` False (the plans drop sideways moves, ``abstract_step``): the policy is told
+    its body cannot make them (``BodySense.sidesteps``)."""
 
     from egoseek.sim.body_sense import BodySense
 
     def act(obs: dict, state: np.ndarray) -> np.ndarray:
         body = BodySense.of_state(state, blocked=bool(obs.get("blocked")),
-                                  action_from_odometry=True, body_radius=body_radius)  # fmt: skip
+                                  action_from_odometry=True, body_radius=body_radius,
+                                  sidesteps=sidesteps)  # fmt: skip
         return policy.act(obs, deterministic=deterministic, info={"body": body})
 
     return act
 
 
 def imagination_copies(
-    policy, deterministic: bool = True, body_radius: float | None = None
+    policy, deterministic: bool = True, body_radius: float | None = None, sidesteps: bool = True
 ) -> Callable[[], Policy] | None:
     """For a policy with memory (learning's frontier, noisy, random baselines, a learned policy
     with a map), a factory of copies to imagine with; None for a stateless learned policy (it
@@ -348,8 +352,10 @@ def imagination_copies(
     if isinstance(policy, LearnedPolicy):
         if not policy.needs_state:
             return None
-        return lambda: policy_callable(policy.fork(), deterministic, body_radius)  # same weights
-    return lambda: policy_callable(copy.deepcopy(policy), deterministic, body_radius)
+        return lambda: policy_callable(
+            policy.fork(), deterministic, body_radius, sidesteps
+        )  # same weights
+    return lambda: policy_callable(copy.deepcopy(policy), deterministic, body_radius, sidesteps)
 
 
 def abstract_step(agent, sidesteps: bool = True) -> Step:

@@ -121,6 +121,8 @@ class BodySense:
         last move from odometry, not from the action asked (fetch cannot side-step; a gait lags).
     body_radius: the clearance (m) the driven body's plans keep, when wider than the abstract
         agent's; None: the abstract agent's.
+    sidesteps: the body can step sideways; False for one that cannot (fetch's differential
+        drive: a move's sideways part is dropped), so a searcher turns and walks forward.
     """
 
     odometry: np.ndarray
@@ -128,6 +130,7 @@ class BodySense:
     blocked: bool = False
     action_from_odometry: bool = False
     body_radius: float | None = None
+    sidesteps: bool = True
 
     def __post_init__(self) -> None:
         odometry = np.asarray(self.odometry, np.float64).reshape(-1)
@@ -152,8 +155,18 @@ class BodySense:
         if not isinstance(other, BodySense):
             return NotImplemented
         return bool(np.array_equal(self.odometry, other.odometry)) and (
-            self.camera_height, self.blocked, self.action_from_odometry, self.body_radius
-        ) == (other.camera_height, other.blocked, other.action_from_odometry, other.body_radius)
+            self.camera_height,
+            self.blocked,
+            self.action_from_odometry,
+            self.body_radius,
+            self.sidesteps,
+        ) == (
+            other.camera_height,
+            other.blocked,
+            other.action_from_odometry,
+            other.body_radius,
+            other.sidesteps,
+        )
 
     __hash__ = None
 
@@ -165,6 +178,7 @@ class BodySense:
         blocked: bool = False,
         action_from_odometry: bool = False,
         body_radius: float | None = None,
+        sidesteps: bool = True,
     ) -> BodySense:
         """The sense of a body whose odometry and nominal camera height are ``state``'s
         ``[x, y, yaw, height, ...]``: the one way every loop (SearchEnv, the replanner, the
@@ -176,6 +190,7 @@ class BodySense:
             blocked=bool(blocked),
             action_from_odometry=bool(action_from_odometry),
             body_radius=body_radius,
+            sidesteps=bool(sidesteps),
         )
 
     def state(self, head: np.ndarray) -> np.ndarray:

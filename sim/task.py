@@ -419,5 +419,8 @@ class SearchEnv(gym.Env):
             "steps": self._steps,
             "scene": self.scene.name,
             "height": self._base_height,
-            "body": BodySense.of_state(np.r_[self.odometry.pose, self._base_height]),
+            "body": BodySense.of_state(
+                np.r_[self.odometry.pose, self._base_height],
+                sidesteps=self.agent_config.max_step[1] > 0,
+            ),  # fmt: skip
         }

@@ -68,6 +68,35 @@ def test_acting_keeps_the_last_go_cell_until_another_scores_go_keep_logits_more(
     assert policy.keep_goal(turned, near) == near  # go_keep 0: the argmax every step
 
 
+def test_a_body_that_cannot_step_sideways_is_never_asked_to():
+    from egoseek.motion.replanner import policy_callable
+    from egoseek.sim.agent import AgentConfig
+
+    def lateral_moves(agent_config, replanner_sidesteps=None) -> tuple[int, bool]:
+        env = SearchEnv(scene=[1000], image_size=84, history=5, seed=0, max_steps=40,
+                        agent_config=agent_config)  # fmt: skip
+        policy = untrained()
+        obs, info = env.reset(seed=1000)
+        policy.reset(info)
+        adapter = policy_callable(policy, sidesteps=bool(replanner_sidesteps))  # a character's
+        moves, done = 0, False
+        while not done:
+            if replanner_sidesteps is None:
+                action = policy.act(obs, info=info)
+            else:
+                action = adapter(obs, np.r_[info["body"].odometry, info["height"], obs["head"]])
+            moves += abs(float(action[1])) > 1e-6
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+        env.close()
+        return moves, info["body"].sidesteps
+
+    moves, sidesteps = lateral_moves(None)
+    assert sidesteps and moves > 0  # the default body side-steps: the executor uses it
+    assert lateral_moves(AgentConfig(max_step=(0.2, 0.0, 0.5, 0.25, 0.25))) == (0, False)
+    assert lateral_moves(None, replanner_sidesteps=False)[0] == 0  # fetch's plans: told so
+
+
 def test_teacher_labels_are_the_target_cell_in_the_body_frame():
     policy = untrained()
     cfg = policy.config
