@@ -241,7 +241,8 @@ def _flag(field: str) -> str:
 def _train_search(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from .goal_train import SearchRecipe, train_search
+    from .goal_run import train_search
+    from .goal_train import SearchRecipe
 
     if args.steps is not None or args.device != "cpu":
         raise CliError("--recipe search takes --rounds, --episodes-per-round, --updates-per-round, "

@@ -22,12 +22,12 @@ from egoseek.learning.goal_policy import (
     cell_index,
     cell_point,
 )
+from egoseek.learning.goal_run import train_search
 from egoseek.learning.goal_train import (
     SMOKE,
     SearchRecipe,
     policy_payload,
     teacher_cells,
-    train_search,
 )
 from egoseek.learning.policy import PolicyError, load_policy
 from egoseek.sim import SearchEnv

@@ -21,11 +21,11 @@ from test_scale import descendants, wait_for_episode_worker  # noqa: E402
 
 from egoseek.learning.goal_collect import Collector  # noqa: E402
 from egoseek.learning.goal_policy import GoalMapPolicy, build_net  # noqa: E402
+from egoseek.learning.goal_run import train_search  # noqa: E402
 from egoseek.learning.goal_train import (  # noqa: E402
     SMOKE,
     make_search_env,
     policy_payload,
-    train_search,
 )
 from egoseek.learning.workers import ray_pool  # noqa: E402
 
