@@ -119,6 +119,12 @@ def processes() -> dict[int, tuple[int, int, str]]:
     return out
 
 
+def children(parent: int) -> set[int]:
+    """Direct children: a Ray the command started would be among them; the cluster fixture's
+    own Ray starts workers under its raylets at any time, deeper down."""
+    return {p for p, (ppid, _, _) in processes().items() if ppid == parent}
+
+
 def descendants(root: int) -> set[int]:
     procs = processes()
     found, frontier = set(), {root}
@@ -260,11 +266,11 @@ def test_bad_worker_flags_get_one_line_and_start_nothing(capsys):
         (["--workers", "2", "--address", other_at], f"{other_at} answers but is no Ray cluster"),
         (["--workers", "2", "--memory-limit", "-1"], "--memory-limit must be a positive"),
     ):
-        before = descendants(os.getpid())
+        before = children(os.getpid())
         assert main([*EVAL, *args]) == 2
         lines = capsys.readouterr().err.strip().splitlines()
         assert len(lines) == 1 and says in lines[0], lines
-        assert descendants(os.getpid()) == before  # no Ray started
+        assert children(os.getpid()) == before  # no Ray started
     other.close()
 
 
@@ -397,11 +403,11 @@ def test_train_bad_worker_flags_get_one_line(tmp_path, capsys):
         (["--workers", "0"], "--workers must be 1 or more, got 0"),
         (["--workers", "2", "--address", closed], f"--address {closed}: no Ray cluster answers"),
     ):
-        before = descendants(os.getpid())
+        before = children(os.getpid())
         assert main([*train, *args]) == 2
         lines = capsys.readouterr().err.strip().splitlines()
         assert len(lines) == 1 and says in lines[0], lines
-        assert descendants(os.getpid()) == before
+        assert children(os.getpid()) == before  # no Ray started
     assert not (tmp_path / "run").exists()
 
 
