@@ -114,7 +114,8 @@ def _sync(device: str) -> None:
 
 
 def bench_scale(episodes: int = 6, workers: tuple[int, ...] = (1, 2), policy: str = "planner",
-                homes: int = 1, seed: int = 0, rounds: int = 3) -> dict:  # fmt: skip
+                homes: int = 1, seed: int = 0, rounds: int = 3, device: str = "cpu",
+                explore_steps: int = 1000, update_steps: int = 30) -> dict:  # fmt: skip
     """Evaluation episodes per second, and training's collection steps per second, in this
     process (``--workers 1``, the baseline) and with 1, 2, ... episodes in flight on one local
     Ray of ``max(workers)`` CPUs, in one run.
@@ -125,7 +126,9 @@ def bench_scale(episodes: int = 6, workers: tuple[int, ...] = (1, 2), policy: st
     timed is steady playing, and every round must give the serial episodes. Ray's own cost per
     episode is the time of one episode in flight over the in-process time. Collection is the
     CPU recipe's demonstration episodes (its ``planner`` teacher labelling every step, the
-    memory built, the frames stored) in ``homes`` training homes."""
+    memory built, the frames stored) in ``homes`` training homes. Then the paper recipe's
+    actor-learner, its learner on ``device`` (:func:`bench_actor_learner`; skipped when
+    ``explore_steps`` and ``update_steps`` are both 0)."""
     import os
 
     from .evaluate import cell_batch, summarise
@@ -149,6 +152,10 @@ def bench_scale(episodes: int = 6, workers: tuple[int, ...] = (1, 2), policy: st
         )
         best, serial = _race(timed, built, pool, workers, rounds, lambda a, b: a == b)
         collect_best, demos = _race(collect, teaching, pool, workers, rounds, _same_records)
+        actor_learner = None
+        if explore_steps or update_steps:
+            actor_learner = bench_actor_learner(pool, workers, device, explore_steps,
+                                                update_steps, seed)  # fmt: skip
     built.close()
     steps = sum(r.steps for r in serial)
     collect_steps = sum(len(r.steps) for r in demos)
@@ -164,9 +171,91 @@ def bench_scale(episodes: int = 6, workers: tuple[int, ...] = (1, 2), policy: st
         "policy": policy, "episodes": episodes, "rounds": rounds, "homes": homes,
         "success_rate": summarise(serial)["success_rate"],
         "collect_steps": collect_steps, "collect_teacher": "planner",
+        "actor_learner": actor_learner,
         "load_average_1m_before": round(load, 2),
         "load_average_1m_after": round(os.getloadavg()[0], 2),
     }  # fmt: skip
+
+
+def bench_actor_learner(pool, workers: tuple[int, ...], device: str = "cpu",
+                        explore_steps: int = 1000, update_steps: int = 30, seed: int = 0,
+                        recipe=None) -> dict:  # fmt: skip
+    """The paper recipe's SAC+CURL phase (Table 2's networks, or ``recipe``'s; one home, a
+    buffer of this run's size) with its learner on ``device``: in this process (the serial loop, the baseline) and
+    as actor-learner with ``n`` rollout actors of ``pool`` for each ``n`` of ``workers``.
+
+    Each mode plays ``explore_steps`` steps of uniform random actions (``learning_starts``: no
+    updates, so what is timed is the actors' collection) and then ``update_steps`` steps with
+    update, the actors' episodes wait for it). The first episode of each actor is its warm-up
+    (the env built, the actor started) and is not timed (``_actor_learner_row``)."""
+    import tempfile
+
+    from torch.utils.tensorboard import SummaryWriter
+    from tqdm import tqdm
+
+    from .sac_config import paper
+    from .train import Trainer
+    from .train_env import make_env
+
+    cfg = dataclasses.replace(recipe or paper(), learning_starts=explore_steps,
+                              total_steps=explore_steps + update_steps,
+                              buffer_size=explore_steps + update_steps + 200,
+                              eval_every=10**9, checkpoint_every=10**9, log_every=10**9)  # fmt: skip
+    modes = ["in-process", *workers]
+    rows = []
+    for mode in modes:
+        in_process = mode == "in-process"
+        with tempfile.TemporaryDirectory() as out:
+            trainer = Trainer(cfg, out, recipe="paper", seed=seed, device=device,
+                              progress_bar=False, env_overrides={"scene": [0]},
+                              pool=None if in_process else dataclasses.replace(pool, workers=mode))  # fmt: skip
+            env = make_env(cfg, seed, True, scene=[0]) if in_process else None
+            writer, bar = SummaryWriter(out), tqdm(disable=True)
+            marks = []  # (seconds, env steps, updates) after each episode taken in
+            episodes = trainer.episodes(env, writer, bar)
+            for _ in episodes:
+                marks.append((time.perf_counter(), trainer.progress.step, trainer.agent.updates))
+            episodes.close()
+            _sync(device)
+            writer.close()
+            if env is not None:
+                env.close()
+        rows.append(_actor_learner_row(mode, marks, explore_steps, 1 if in_process else mode))
+    by_mode = {row["workers"] if row["ray"] else "in-process": row for row in rows}
+    speedup = {}
+    for key in ("explore_steps_per_s", "update_steps_per_s"):
+        if 2 in by_mode and by_mode[2][key] and by_mode["in-process"][key]:
+            speedup[key.replace("_per_s", "_speedup_2")] = round(
+                by_mode[2][key] / by_mode["in-process"][key], 3
+            )
+    import torch
+
+    return {"recipe": "paper" if recipe is None else "custom", "device": device,
+            "learner_torch_threads": torch.get_num_threads(), "explore_steps": explore_steps,
+            "update_steps": update_steps, "batch_size": cfg.batch_size, "results": rows,
+            **speedup}  # fmt: skip
+
+
+def _actor_learner_row(mode, marks: list, explore_steps: int, actors: int) -> dict:
+    """Steps per second while exploring (from the end of the ``actors``-th episode, when every
+    actor has played one, to the last episode before the updates began) and while updating
+    (from the end of the episode they began in to the end; when that episode is the last, from
+    the end of the one before), and the learner's updates per second there."""
+    explore = [m for m in marks if m[1] < explore_steps]
+    updating = [m for m in marks if m[1] >= explore_steps]
+    if len(updating) == 1 and explore:
+        updating = [explore[-1], *updating]
+    return {"workers": 1 if mode == "in-process" else mode, "ray": mode != "in-process",
+            "env_steps": marks[-1][1], "updates": marks[-1][2],
+            "explore_steps_per_s": _rate(explore[actors - 1 :], 1),
+            "update_steps_per_s": _rate(updating, 1), "updates_per_s": _rate(updating, 2)}  # fmt: skip
+
+
+def _rate(marks: list, column: int) -> float | None:
+    """Per second, of ``column`` (1: env steps, 2: updates) between the first and last mark."""
+    if len(marks) < 2 or marks[-1][0] <= marks[0][0]:
+        return None
+    return round((marks[-1][column] - marks[0][column]) / (marks[-1][0] - marks[0][0]), 2)
 
 
 def _collect_batch(episodes: range, homes: int, seed: int):

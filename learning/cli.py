@@ -75,7 +75,20 @@ the in-process run's; ray_overhead_ms_per_episode: what Ray adds to an episode (
 against in-process). collect_steps_per_s: env steps per second of the CPU recipe's
 demonstration episodes (its planner teacher, the memory, the stored frames), timed the same way,
 collect_speedup_2 its 2 workers over in-process (docs/scale.md).
+actor_learner: the paper recipe's SAC+CURL phase with its learner on --device, in this process
+and with 1 and 2 rollout actors: env steps/s while the actors explore (no updates yet) and while
+the learner does one update per step, with its updates/s:
+  egoseek bench scale --device cuda --workers 1,2,4,8 --update-steps 500 --json   # on a GPU machine
+On a CPU learner give it one thread beside its actors (--threads 1): two threads on two shared
+cores measured a quarter of the updates per second.
 Measure on a quiet machine: the JSON carries the load average before and after."""
+
+
+def _check_device(device: str) -> None:
+    import torch
+
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise CliError(f"--device {device}: torch sees no CUDA device here; use --device cpu")
 
 
 class CliError(Exception):
@@ -188,6 +201,15 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     bs.add_argument("--rounds", type=int, default=3, help="rounds; each mode keeps its fastest (3)")
     bs.add_argument("--workers", default="1,2", help="Ray worker counts, comma-separated (1,2)")
     bs.add_argument("--policy", default="planner", help="the policy playing (planner)")
+    bs.add_argument("--device", default="cpu",
+                    help="the actor-learner's learner: cpu or cuda (its actors are on CPU)")  # fmt: skip
+    bs.add_argument("--threads", type=int, default=0,
+                    help="torch CPU threads of this process (0 = torch's default)")  # fmt: skip
+    bs.add_argument("--explore-steps", type=int, default=1000,
+                    help="actor-learner: env steps before the updates begin, timed (1000)")  # fmt: skip
+    bs.add_argument("--update-steps", type=int, default=30,
+                    help="actor-learner: env steps with one SAC+CURL update each (30; "
+                         "0 and --explore-steps 0: no actor-learner)")  # fmt: skip
     bs.add_argument("--json", action="store_true", help="print JSON")
     bs.set_defaults(func=_guarded(cmd_bench_scale))
 
@@ -204,8 +226,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    if args.device.startswith("cuda") and not torch.cuda.is_available():
-        raise CliError("--device cuda: torch sees no CUDA device here; use --device cpu")
+    _check_device(args.device)
     if args.recipe == "search":
         return _train_search(args)
     given = [k for k in (*SEARCH_COUNTS, "teacher") if getattr(args, k) is not None]
@@ -363,7 +384,15 @@ def cmd_bench_scale(args: argparse.Namespace) -> int:
         raise CliError(
             "--workers needs counts of 1 or more, --episodes and --rounds positive numbers"
         )
+    if args.explore_steps < 0 or args.update_steps < 0:
+        raise CliError("--explore-steps and --update-steps must be 0 or more")
+    _check_device(args.device)
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     result = bench_scale(episodes=args.episodes, workers=workers, policy=args.policy,
-                         rounds=args.rounds)  # fmt: skip
+                         rounds=args.rounds, device=args.device,
+                         explore_steps=args.explore_steps, update_steps=args.update_steps)  # fmt: skip
     print(json.dumps(result) if args.json else json.dumps(result, indent=2))
     return 0

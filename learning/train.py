@@ -207,12 +207,7 @@ class Trainer:
                 self.save()
             bar = self._bar(None, "train", total=cfg.total_steps, initial=self.progress.step)
             next_checkpoint = _next_multiple(self.progress.step, cfg.checkpoint_every)
-            if self.pool is None:
-                episodes = self._serial_episodes(env, writer, bar)
-            else:
-                from .actor_learner import remote_episodes
-
-                episodes = remote_episodes(self, self.pool, writer, bar)
+            episodes = self.episodes(env, writer, bar)
             for _ in episodes:
                 self.progress.wall_s = time.perf_counter() - started
                 if self.progress.step >= next_checkpoint or self.progress.step >= cfg.total_steps:
@@ -231,6 +226,15 @@ class Trainer:
                 self._eval_env.close()
                 self._eval_env = None
         return self.progress
+
+    def episodes(self, env, writer, bar):
+        """The SAC phase, a generator yielding after each episode the learner took in: played
+        in this process on ``env``, or by the pool's rollout actors (``actor_learner.py``)."""
+        if self.pool is None:
+            return self._serial_episodes(env, writer, bar)
+        from .actor_learner import remote_episodes
+
+        return remote_episodes(self, self.pool, writer, bar)
 
     def _serial_episodes(self, env, writer, bar):
         """The SAC phase in this process: one episode after the other, yielding after each."""

@@ -248,6 +248,28 @@ def test_ctrl_c_ends_every_ray_process_the_command_started():
     assert not left, f"Ray processes left behind: {left}"
 
 
+def test_ctrl_c_of_training_over_workers_ends_every_ray_process_it_started(tmp_path):
+    """The paper recipe's actor-learner (``train --workers 2``), interrupted while its rollout
+    actors play: the command exits 130 and leaves no Ray process behind."""
+    cmd = [sys.executable, "-m", "egoseek", "train", "--recipe", "paper", "--workers", "2",
+           "--out", str(tmp_path / "run"), "--no-progress"]  # fmt: skip
+    cli = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
+    try:
+        while not any(processes().get(p, (0, 0, ""))[2].startswith("ray::RolloutActor.play")
+                      for p in descendants(cli.pid)):  # fmt: skip
+            assert cli.poll() is None, cli.communicate()
+            time.sleep(0.05)
+        started = descendants(cli.pid)
+        cli.send_signal(signal.SIGINT)
+        cli.communicate(timeout=120)
+    finally:
+        cli.kill()
+    assert cli.returncode == 130
+    left = {p: processes()[p][2][:60] for p in started if p in processes()}
+    assert not left, f"Ray processes left behind: {left}"
+
+
 def hang_up(server: socket.socket) -> None:
     """Accept every connection and close it at once, until ``server`` is closed."""
     with contextlib.suppress(OSError):
@@ -426,3 +448,31 @@ def test_training_without_workers_never_imports_ray(tmp_path):
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
     assert json.loads(run.stdout.splitlines()[-1]) == []
+
+
+def test_bench_scale_times_the_actor_learner_in_process_and_over_actors(pool):
+    """``bench scale``'s actor-learner rows (a tiny paper recipe): each mode explores, then the
+    learner updates once per step to the end, and every rate is measured."""
+    from egoseek.learning.bench import bench_actor_learner
+
+    result = bench_actor_learner(pool, (2,), "cpu", explore_steps=60, update_steps=20,
+                                 recipe=tiny("paper", batch_size=4))  # fmt: skip
+    modes = [(row["workers"], row["ray"]) for row in result["results"]]
+    assert modes == [(1, False), (2, True)]
+    for row in result["results"]:
+        assert row["env_steps"] == 80 and row["updates"] == 20 + 1, row  # steps 60..80
+        for key in ("explore_steps_per_s", "update_steps_per_s", "updates_per_s"):
+            assert row[key] is not None and row[key] > 0, (key, row)
+    assert result["explore_steps_speedup_2"] > 0 and result["update_steps_speedup_2"] > 0
+
+
+def test_bench_scale_on_a_device_torch_does_not_see_says_so(capsys):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    before = children(os.getpid())
+    assert main(["bench", "scale", "--device", "cuda", "--json"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--device cuda: torch sees no CUDA device here" in err[0], err
+    assert children(os.getpid()) == before  # no Ray started
