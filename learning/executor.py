@@ -7,6 +7,11 @@ look* (another cell); this module only executes that step, as a motor skill woul
   (``SearchMap.fine``) to the chosen cell (``way_to``: through seen floor and, optimistically,
   unknown space), turning towards the way and side-stepping onto it; it stops short of the
   target's estimate when the cell is the target;
+- a body that cannot side-step (``ExecutorConfig.lateral`` False: fetch) turns on the spot until
+  it roughly faces the way (``walk_heading``), then walks; it keeps its turn's direction while
+  the way lies near straight behind it (``turn_bearing``), and walks to the target's estimate
+  itself rather than to the chosen cell's centre (which moves as the body turns);
+  ``GoalMapPolicy.keep_goal`` holds its go cell, at one point of the map, while it turns;
 - the head turns towards the chosen cell, tilted at the highest point the map saw there (a table
   top, a shelf) or at table height where it saw nothing.
 """
@@ -38,6 +43,10 @@ WAY_DETOUR = 4.0
 """Metres a way may go beyond the box of the body and its goal (bounds the search's work)."""
 ESCAPE_RADIUS = 0.4
 """Within this of the body, cells too near mapped obstacles are passable (dearly)."""
+TURN_KEEP = math.pi / 4
+"""A body that cannot side-step keeps turning the way it turned while the way lies within this
+of straight behind it (radians): there the bearing's sign is a toss-up, and a turn reversed at
+every step leaves the body turning back and forth on the spot."""
 
 
 @dataclass(frozen=True)
@@ -119,16 +128,36 @@ def way_to(
     return forward / norm, left / norm, length
 
 
+def turn_bearing(bearing: float, last_turn: float, config: ExecutorConfig) -> float:
+    """The turn (radians, left positive) towards ``bearing`` for a body whose last step turned
+    by ``last_turn`` (any scale: its sign counts). A body that side-steps moves whichever way it
+    turns, so it takes the bearing as it is; one that cannot (``lateral`` False) makes no
+    headway until it faces the way, so near straight behind (``TURN_KEEP``) it keeps turning
+    the way it was turning: the long way round costs it at most ``2 * TURN_KEEP``."""
+    if config.lateral or abs(bearing) <= math.pi - TURN_KEEP or bearing * last_turn >= 0:
+        return bearing
+    return bearing + math.copysign(2.0 * math.pi, last_turn)
+
+
 def step_towards(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray, gaze_xy: np.ndarray,
-                 config: ExecutorConfig = ExecutorConfig()) -> np.ndarray:  # fmt: skip
+                 config: ExecutorConfig = ExecutorConfig(),
+                 last_turn: float = 0.0) -> np.ndarray:  # fmt: skip
     """The normalised action ``[dx, dy, dyaw, dtilt, dpan]`` that walks the body at map-frame
-    ``state`` one step towards ``goal_xy`` and turns its head towards ``gaze_xy``."""
+    ``state`` one step towards ``goal_xy`` and turns its head towards ``gaze_xy``;
+    ``last_turn``: the body's last yaw step (``turn_bearing``; only a body without side-steps
+    reads it)."""
     move, face = None, None
     target = smap.target_xyz
     to_target = None
     if target is not None and math.dist(goal_xy, target[:2]) <= config.target_radius:
         to_target = smap.body_frame(state, target[:2])
-    way = way_to(smap, state, goal_xy)
+    way_goal = goal_xy
+    if to_target is not None and not config.lateral:
+        # A body that must turn to walk heads for the estimate itself: the chosen cell's centre
+        # moves with its heading (the window turns with it), and with it the way's side of the
+        # table the target stands on.
+        way_goal = target[:2]
+    way = way_to(smap, state, way_goal)
     if to_target is not None:
         distance = math.hypot(*to_target)
         room = max(distance - config.approach_distance, 0.0)
@@ -146,12 +175,12 @@ def step_towards(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray, gaze_x
     action = np.zeros(5)
     if move is not None:
         heading = math.atan2(move[1], move[0])
-        action[2] = heading / MAX_STEP[2]
+        action[2] = turn_bearing(heading, last_turn, config) / MAX_STEP[2]
         if abs(heading) < config.walk_heading:
             action[0] = move[0] / MAX_STEP[0]
         action[1] = move[1] / MAX_STEP[1] if config.lateral else 0.0
     elif face is not None:
-        action[2] = face / MAX_STEP[2]
+        action[2] = turn_bearing(face, last_turn, config) / MAX_STEP[2]
     action[:3] = np.clip(action[:3], -1.0, 1.0)
     action[3:] = look_at(smap, state, gaze_xy, turn=float(action[2]) * MAX_STEP[2])
     return np.clip(action, -1.0, 1.0).astype(np.float32)

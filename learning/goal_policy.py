@@ -38,6 +38,13 @@ from .search_map import LAYERS, VECTOR, SearchMap
 GOAL_POLICY_FORMAT = "egoseek-goal-policy/1"
 """The ``format`` of a learned searcher's policy file."""
 
+TURN_SPOT = 0.1
+"""A step that moved the body less than this share of a full step forward, and turned it at
+least this share of a full turn, turned it on the spot."""
+TURN_HOLD = 7
+"""A body that cannot side-step keeps its go cell for up to this many steps turning on the spot
+(``keep_goal``): half a turn at full speed (pi / 0.5 rad a step)."""
+
 INPUTS = ("depth", "map", "mask", "head", "height", "target", "blocked")
 """The network's inputs, by the names ``egoseek eval --zero-input`` takes."""
 MASK_SIZE = 29  # sim/mask_features.py: 4 moments + a 5x5 grid of block sums
@@ -256,6 +263,7 @@ class GoalMapPolicy:
         self.last_choice: dict | None = None  # the last step's cells and value (viewer, tests)
         self.goal_logits: np.ndarray | None = None  # the last choice's go scores
         self.kept_goal: np.ndarray | None = None  # map-frame xy of the last go cell acted on
+        self.turns = 0  # steps in a row the body turned on the spot (no side-steps: keep_goal)
 
     input_names = INPUTS
     image_size = 84
@@ -268,6 +276,7 @@ class GoalMapPolicy:
         self.last_choice = None
         self.goal_logits = None
         self.kept_goal = None
+        self.turns = 0
 
     def fork(self) -> GoalMapPolicy:
         """A copy sharing the weights, with its own copy of the map (the replanner imagines)."""
@@ -312,38 +321,77 @@ class GoalMapPolicy:
 
     def keep_goal(self, state: np.ndarray, goal_cell: int) -> int:
         """``goal_cell``, or the last go cell acted on (seen from map-frame ``state`` now) while
-        the last ``choose`` scored it within ``go_keep`` logits of ``goal_cell``."""
+        the last ``choose`` scored it within ``go_keep`` logits of ``goal_cell``.
+
+        ``kept_goal`` becomes the chosen cell's centre seen from ``state``; a body that cannot
+        side-step keeps the kept cell's point itself: re-read from the grid of a body that turned
+        on the spot it moves by up to a third of a cell a step, and a way to it that changes
+        sides of a table with it turns the body back and forth without a step forward.
+
+        Such a body also keeps its go cell whatever the scores while it turns on the spot
+        towards it (``TURN_HOLD`` steps at most), unless the new choice is the target's cell:
+        its window turns with it, and a choice that changes with the heading (a cell ahead at
+        one heading, another at the next) would turn it back and forth for good."""
+        kept = None
         if self.config.go_keep > 0 and self.kept_goal is not None and self.goal_logits is not None:
             kept = cell_index(self.config, *self.smap.body_frame(state, self.kept_goal))
             if self.goal_logits[kept] >= self.goal_logits[goal_cell] - self.config.go_keep:
                 goal_cell = kept
-        self.kept_goal = cell_point(self.config, state, goal_cell)
+            elif self._turning() and not self._targets(cell_point(self.config, state, goal_cell)):
+                goal_cell = kept
+        if self.steps_sideways or goal_cell != kept:
+            self.kept_goal = cell_point(self.config, state, goal_cell)
         if self.last_choice is not None:
             self.last_choice["goal"] = goal_cell
         return goal_cell
 
+    def _turning(self) -> bool:
+        """A body without side-steps turning on the spot (``TURN_HOLD`` steps at most)."""
+        return not self.steps_sideways and 0 < self.turns <= TURN_HOLD
+
+    @property
+    def steps_sideways(self) -> bool:
+        """The body side-steps (``BodySense.sidesteps``) and the executor lets it."""
+        return self.sidesteps and self.executor.lateral
+
+    def _targets(self, goal_xy: np.ndarray) -> bool:
+        """``goal_xy`` is the target's cell (``ExecutorConfig.target_radius``)."""
+        target = self.smap.target_xyz
+        return target is not None and math.dist(goal_xy, target[:2]) <= self.executor.target_radius
+
     def act(self, obs: dict, deterministic: bool = True, info: dict | None = None) -> np.ndarray:
         state, inputs = self.observe(obs, info)
         goal_cell, gaze_cell = self.choose(inputs, deterministic)
+        goal_xy = None
+        last = self.last_action  # the move that brought the body here: a turn on the spot?
+        on_the_spot = abs(float(last[0])) < TURN_SPOT and abs(float(last[2])) >= TURN_SPOT
+        self.turns = self.turns + 1 if on_the_spot else 0
         if deterministic:
             goal_cell = self.keep_goal(state, goal_cell)
-        return self.execute(state, goal_cell, gaze_cell)
+            if not self.steps_sideways:
+                goal_xy = self.kept_goal.copy()  # the kept point itself (keep_goal)
+        return self.execute(state, goal_cell, gaze_cell, goal_xy=goal_xy)
 
     def execute(self, state: np.ndarray, goal_cell: int, gaze_cell: int,
-                chosen: int | None = None) -> np.ndarray:  # fmt: skip
-        """The abstract action walking towards ``goal_cell`` and looking at ``gaze_cell``;
-        the map's ``goal`` layer remembers ``chosen`` (the network's own go cell, when another
-        one is executed: the trainer's teacher steps), else ``goal_cell``."""
-        goal_xy = cell_point(self.config, state, goal_cell)
+                chosen: int | None = None,
+                goal_xy: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+        """The abstract action walking towards ``goal_cell`` (or the map-frame point
+        ``goal_xy`` in it) and looking at ``gaze_cell``; the map's ``goal`` layer remembers
+        ``chosen`` (the network's own go cell, when another one is executed: the trainer's
+        teacher steps), else the goal. A body that cannot side-step turns as
+        ``executor.turn_bearing`` says, from its last action's turn."""
+        if goal_xy is None:
+            goal_xy = cell_point(self.config, state, goal_cell)
         gaze_xy = cell_point(self.config, state, gaze_cell)
         self.smap.goal = goal_xy if chosen is None else cell_point(self.config, state, chosen)
         executor = self.executor
         if not self.sidesteps and executor.lateral:
             executor = dataclasses.replace(executor, lateral=False)
+        last_turn = 0.0 if executor.lateral else float(self.last_action[2])
         if self.head_enabled:
-            action = step_towards(self.smap, state, goal_xy, gaze_xy, executor)
+            action = step_towards(self.smap, state, goal_xy, gaze_xy, executor, last_turn)
         else:
-            action = step_towards(self.smap, state, goal_xy, goal_xy, executor)
+            action = step_towards(self.smap, state, goal_xy, goal_xy, executor, last_turn)
             action[3:] = 0.0
         self.last_action = action
         return action.copy()

@@ -97,6 +97,66 @@ def test_a_body_that_cannot_step_sideways_is_never_asked_to():
     assert lateral_moves(None, replanner_sidesteps=False)[0] == 0  # fetch's plans: told so
 
 
+def test_a_body_that_cannot_step_sideways_turns_through_to_a_go_cell_behind_it():
+    """fetch's collapse (abstract:sidesteps): a go cell behind the body that the network trades
+    for another as the body turns on the spot (its window turns with it), and a way near straight
+    behind whose bearing's sign is a toss-up, turned the body back and forth without a step."""
+    from test_learning_search_map import open_room
+
+    from egoseek.sim.agent import wrap_angle
+
+    policy = untrained()
+    cfg = policy.config
+    policy.smap = open_room()  # a seen room, the body at its origin facing +x
+    left, right = np.array([-2.0, 1.2]), np.array([-1.6, -1.8])  # behind it, left and right
+    state = np.array([0.0, 0.0, 0.0, 1.65, 0.0, 0.0])
+
+    def observe(obs, info):
+        policy.sidesteps = False  # fetch's BodySense
+        return state.copy(), {}
+
+    def choose(inputs, deterministic=True):
+        # the network's whim: having turned a little left, it prefers the right cell, by more
+        # than go_keep; at any other heading the left one
+        goal_xy = right if 0.25 < state[2] < 1.0 else left
+        cell = cell_index(cfg, *policy.smap.body_frame(state, goal_xy))
+        policy.goal_logits = np.zeros(cfg.out_size**2)
+        policy.goal_logits[cell] = cfg.go_keep + 1.0
+        return cell, cell
+
+    policy.observe, policy.choose = observe, choose
+    turns = []
+    for _ in range(30):
+        action = policy.act({}, info=None)
+        assert action[1] == 0.0  # never a side-step
+        turns.append(float(action[2]))
+        yaw = state[2]  # the abstract agent without side-steps (max_step 0.2 m, 0.5 rad)
+        state[:2] += 0.2 * float(action[0]) * np.array([math.cos(yaw), math.sin(yaw)])
+        state[2] = wrap_angle(yaw + 0.5 * float(action[2]))
+        if min(math.dist(state[:2], left), math.dist(state[:2], right)) < 0.7:
+            break
+    else:
+        pytest.fail(f"never got there: turns {np.round(turns, 2)}, at {np.round(state[:3], 2)}")
+    assert turns[:3] == [1.0, 1.0, 1.0]  # round to the left, not back and forth
+
+
+def test_a_body_that_cannot_step_sideways_keeps_its_go_cells_point_as_it_turns():
+    policy = untrained()
+    cfg = policy.config
+    here = np.array([0.0, 0.0, 0.0, 1.65, 0.0, 0.0])
+    turned = np.array([0.0, 0.0, 0.5, 1.65, 0.0, 0.0])  # turned on the spot
+    policy.goal_logits = np.zeros(cfg.out_size**2)  # every cell scores the same: the go cell stays
+    moved = {}
+    for sidesteps in (True, False):
+        policy.sidesteps, policy.kept_goal = sidesteps, None
+        policy.keep_goal(here, cell_index(cfg, 3.0, 1.0))
+        first = policy.kept_goal.copy()
+        policy.keep_goal(turned, cell_index(cfg, 0.0, 3.0))
+        moved[sidesteps] = math.dist(policy.kept_goal, first)
+    assert 0.05 < moved[True] < cfg.out_cell  # re-read from the turned window (as it always was)
+    assert moved[False] == 0.0  # the same point of the map
+
+
 def test_teacher_labels_are_the_target_cell_in_the_body_frame():
     policy = untrained()
     cfg = policy.config

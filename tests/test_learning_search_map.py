@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from egoseek.learning.executor import step_towards, way_to
+from egoseek.learning.executor import TURN_KEEP, ExecutorConfig, step_towards, turn_bearing, way_to
 from egoseek.learning.mapping import OccupancyMap
 from egoseek.learning.scan_match import MatchConfig, likelihood_field, match
 from egoseek.learning.search_map import LAYERS, VECTOR, SearchMap, compose, invert
@@ -111,3 +111,19 @@ def test_the_way_goes_round_mapped_walls_and_through_unknown_space():
     assert action.shape == (5,) and np.all(np.abs(action) <= 1.0)
     assert action[2] == 1.0 and action[0] == 0.0  # turn round first, do not walk backwards blind
     assert action[4] > 0  # the head pans left, towards the look cell
+
+
+def test_a_body_that_cannot_side_step_keeps_turning_its_way_round_to_a_way_behind_it():
+    walks, sidesteps = ExecutorConfig(lateral=False), ExecutorConfig()
+    behind_right = -math.pi + TURN_KEEP / 2
+    assert turn_bearing(behind_right, 1.0, walks) == pytest.approx(behind_right + 2 * math.pi)
+    assert turn_bearing(behind_right, -0.3, walks) == behind_right  # already turning right
+    assert turn_bearing(behind_right, 0.0, walks) == behind_right  # not turning: the short way
+    assert turn_bearing(behind_right, 1.0, sidesteps) == behind_right  # it side-steps meanwhile
+    assert turn_bearing(-math.pi + 1.5 * TURN_KEEP, 1.0, walks) == -math.pi + 1.5 * TURN_KEEP
+    smap = open_room()
+    state = np.array([0.05, 0.05, -0.1, 1.65, 0.0, 0.0])  # a fine cell's centre, facing -0.1
+    goal, gaze = np.array([-3.0, 0.05]), np.array([0.0, 3.0])  # the way: 0.1 right of behind
+    assert step_towards(smap, state, goal, gaze, walks)[2] == -1.0
+    assert step_towards(smap, state, goal, gaze, walks, last_turn=0.4)[2] == 1.0
+    assert step_towards(smap, state, goal, gaze, sidesteps, last_turn=0.4)[2] == -1.0
