@@ -5,13 +5,12 @@ look* (another cell); this module only executes that step, as a motor skill woul
 
 - the body takes one step along the shortest way over the searcher's own fine grid
   (``SearchMap.fine``) to the chosen cell (``way_to``: through seen floor and, optimistically,
-  unknown space), turning towards the way and side-stepping onto it; it stops short of the
-  target's estimate when the cell is the target;
+  unknown space), turning towards the way and side-stepping onto it; when the cell is the
+  target's, the way leads to the target's estimate itself, and the body stops short of it;
 - a body that cannot side-step (``ExecutorConfig.lateral`` False: fetch) turns on the spot until
   it roughly faces the way (``walk_heading``), then walks; it keeps its turn's direction while
-  the way lies near straight behind it (``turn_bearing``), and walks to the target's estimate
-  itself rather than to the chosen cell's centre (which moves as the body turns);
-  ``GoalMapPolicy.keep_goal`` holds its go cell, at one point of the map, while it turns;
+  the way lies near straight behind it (``turn_bearing``); ``GoalMapPolicy.keep_goal`` holds
+  its go cell, at one point of the map, while it turns;
 - the head turns towards the chosen cell, tilted at the highest point the map saw there (a table
   top, a shelf) or at table height where it saw nothing.
 """
@@ -151,13 +150,11 @@ def step_towards(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray, gaze_x
     to_target = None
     if target is not None and math.dist(goal_xy, target[:2]) <= config.target_radius:
         to_target = smap.body_frame(state, target[:2])
-    way_goal = goal_xy
-    if to_target is not None and not config.lateral:
-        # A body that must turn to walk heads for the estimate itself: the chosen cell's centre
-        # moves with its heading (the window turns with it), and with it the way's side of the
-        # table the target stands on.
-        way_goal = target[:2]
-    way = way_to(smap, state, way_goal)
+    # Going to the target, the way leads to the estimate itself: the chosen cell's centre moves
+    # as the body moves and turns (the window moves with it) and as the estimate settles, and a
+    # way to a point on one side of the table the target stands on, then the other, turns the
+    # body back and forth in view of the target without a step nearer.
+    way = way_to(smap, state, goal_xy if to_target is None else target[:2])
     if to_target is not None:
         distance = math.hypot(*to_target)
         room = max(distance - config.approach_distance, 0.0)

@@ -127,3 +127,22 @@ def test_a_body_that_cannot_side_step_keeps_turning_its_way_round_to_a_way_behin
     assert step_towards(smap, state, goal, gaze, walks)[2] == -1.0
     assert step_towards(smap, state, goal, gaze, walks, last_turn=0.4)[2] == 1.0
     assert step_towards(smap, state, goal, gaze, sidesteps, last_turn=0.4)[2] == -1.0
+
+
+def test_going_to_the_target_the_way_leads_to_its_estimate_whichever_cell_beside_it_was_chosen():
+    """Two go cells on either side of a table the target stands on (both the target's cell):
+    the body steps the same way for both, towards the estimate, instead of turning to one side
+    of the table and then the other as the chosen cell changes."""
+    smap = open_room()
+    r, c = smap.fine.cells(np.array([-1.4, -0.3]))  # a table at x -1.4..-0.8, y -0.3..0.3
+    smap.fine.obstacle_hits[r : r + 6, c : c + 6] = 1
+    smap.target_xyz = np.array([-1.1, 0.0, 0.9])
+    state = np.array([0.05, 0.05, math.pi, 1.65, 0.0, 0.0])  # facing the table from 1.1 m
+    sides = [
+        step_towards(smap, state, np.array([-1.1, y]), np.array([-1.1, 0.0])) for y in (-0.5, 0.5)
+    ]
+    np.testing.assert_array_equal(sides[0], sides[1])
+    np.testing.assert_array_equal(
+        sides[0], step_towards(smap, state, smap.target_xyz[:2], smap.target_xyz[:2])
+    )
+    assert sides[0][0] > 0  # it walks on, towards the table
