@@ -180,16 +180,19 @@ def bench_scale(episodes: int = 6, workers: tuple[int, ...] = (1, 2), policy: st
 def bench_actor_learner(pool, workers: tuple[int, ...], device: str = "cpu",
                         explore_steps: int = 1000, update_steps: int = 30, seed: int = 0,
                         recipe=None) -> dict:  # fmt: skip
-    """The paper recipe's SAC+CURL phase (Table 2's networks, or ``recipe``'s; one home, a
-    buffer of this run's size) with its learner on ``device``: in this process (the serial loop, the baseline) and
-    as actor-learner with ``n`` rollout actors of ``pool`` for each ``n`` of ``workers``.
+    """The paper recipe's SAC+CURL phase (Table 2's networks, or the Config ``recipe``'s; one
+    home, a buffer of this run's size) with its learner on ``device``: in this process (the
+    serial loop, the baseline) and as actor-learner with ``n`` rollout actors of ``pool`` for
+    each ``n`` of ``workers``.
 
     Each mode plays ``explore_steps`` steps of uniform random actions (``learning_starts``: no
     updates, so what is timed is the actors' collection) and then ``update_steps`` steps with
-    update, the actors' episodes wait for it). The first episode of each actor is its warm-up
-    (the env built, the actor started) and is not timed (``_actor_learner_row``)."""
+    one SAC+CURL update each (the learner's pace: it takes in a step only with its update, and
+    the actors' episodes wait for it). The first episode of each actor is its warm-up (the env
+    built, the actor started) and is not timed (``_actor_learner_row``)."""
     import tempfile
 
+    import torch
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
@@ -209,7 +212,7 @@ def bench_actor_learner(pool, workers: tuple[int, ...], device: str = "cpu",
             trainer = Trainer(cfg, out, recipe="paper", seed=seed, device=device,
                               progress_bar=False, env_overrides={"scene": [0]},
                               pool=None if in_process else dataclasses.replace(pool, workers=mode))  # fmt: skip
-            env = make_env(cfg, seed, True, scene=[0]) if in_process else None
+            env = make_env(cfg, seed, True, **trainer.env_overrides) if in_process else None
             writer, bar = SummaryWriter(out), tqdm(disable=True)
             marks = []  # (seconds, env steps, updates) after each episode taken in
             episodes = trainer.episodes(env, writer, bar)
@@ -221,15 +224,14 @@ def bench_actor_learner(pool, workers: tuple[int, ...], device: str = "cpu",
             if env is not None:
                 env.close()
         rows.append(_actor_learner_row(mode, marks, explore_steps, 1 if in_process else mode))
-    by_mode = {row["workers"] if row["ray"] else "in-process": row for row in rows}
+    by_mode = dict(zip(modes, rows, strict=True))
     speedup = {}
-    for key in ("explore_steps_per_s", "update_steps_per_s"):
+    for name in ("explore", "update"):
+        key = f"{name}_steps_per_s"
         if 2 in by_mode and by_mode[2][key] and by_mode["in-process"][key]:
-            speedup[key.replace("_per_s", "_speedup_2")] = round(
+            speedup[f"{name}_steps_speedup_2"] = round(
                 by_mode[2][key] / by_mode["in-process"][key], 3
             )
-    import torch
-
     return {"recipe": "paper" if recipe is None else "custom", "device": device,
             "learner_torch_threads": torch.get_num_threads(), "explore_steps": explore_steps,
             "update_steps": update_steps, "batch_size": cfg.batch_size, "results": rows,

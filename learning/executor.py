@@ -138,6 +138,13 @@ def turn_bearing(bearing: float, last_turn: float, config: ExecutorConfig) -> fl
     return bearing + math.copysign(2.0 * math.pi, last_turn)
 
 
+def aims_at_target(smap: SearchMap, goal_xy: np.ndarray, config: ExecutorConfig) -> bool:
+    """A go cell at ``goal_xy`` means "go to the target": the map has an estimate within
+    ``target_radius`` of it."""
+    target = smap.target_xyz
+    return target is not None and math.dist(goal_xy, target[:2]) <= config.target_radius
+
+
 def step_towards(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray, gaze_xy: np.ndarray,
                  config: ExecutorConfig = ExecutorConfig(),
                  last_turn: float = 0.0) -> np.ndarray:  # fmt: skip
@@ -147,9 +154,9 @@ def step_towards(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray, gaze_x
     reads it)."""
     move, face = None, None
     target = smap.target_xyz
-    to_target = None
-    if target is not None and math.dist(goal_xy, target[:2]) <= config.target_radius:
-        to_target = smap.body_frame(state, target[:2])
+    to_target = (
+        smap.body_frame(state, target[:2]) if aims_at_target(smap, goal_xy, config) else None
+    )
     # Going to the target, the way leads to the estimate itself: the chosen cell's centre moves
     # as the body moves and turns (the window moves with it) and as the estimate settles, and a
     # way to a point on one side of the table the target stands on, then the other, turns the

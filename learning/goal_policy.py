@@ -31,7 +31,7 @@ import numpy as np
 
 from .body import executed_action, sensed_state
 from .checkpoint import PolicyError
-from .executor import ExecutorConfig, step_towards
+from .executor import ExecutorConfig, aims_at_target, step_towards
 from .replay import resize_depth, to_uint8
 from .search_map import LAYERS, VECTOR, SearchMap
 
@@ -337,7 +337,9 @@ class GoalMapPolicy:
             kept = cell_index(self.config, *self.smap.body_frame(state, self.kept_goal))
             if self.goal_logits[kept] >= self.goal_logits[goal_cell] - self.config.go_keep:
                 goal_cell = kept
-            elif self._turning() and not self._targets(cell_point(self.config, state, goal_cell)):
+            elif self._turning() and not aims_at_target(
+                self.smap, cell_point(self.config, state, goal_cell), self.executor
+            ):
                 goal_cell = kept
         if self.steps_sideways or goal_cell != kept:
             self.kept_goal = cell_point(self.config, state, goal_cell)
@@ -353,11 +355,6 @@ class GoalMapPolicy:
     def steps_sideways(self) -> bool:
         """The body side-steps (``BodySense.sidesteps``) and the executor lets it."""
         return self.sidesteps and self.executor.lateral
-
-    def _targets(self, goal_xy: np.ndarray) -> bool:
-        """``goal_xy`` is the target's cell (``ExecutorConfig.target_radius``)."""
-        target = self.smap.target_xyz
-        return target is not None and math.dist(goal_xy, target[:2]) <= self.executor.target_radius
 
     def act(self, obs: dict, deterministic: bool = True, info: dict | None = None) -> np.ndarray:
         state, inputs = self.observe(obs, info)

@@ -16,7 +16,7 @@ randomisation).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -154,18 +154,10 @@ class BodySense:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, BodySense):
             return NotImplemented
-        return bool(np.array_equal(self.odometry, other.odometry)) and (
-            self.camera_height,
-            self.blocked,
-            self.action_from_odometry,
-            self.body_radius,
-            self.sidesteps,
-        ) == (
-            other.camera_height,
-            other.blocked,
-            other.action_from_odometry,
-            other.body_radius,
-            other.sidesteps,
+        return bool(np.array_equal(self.odometry, other.odometry)) and all(
+            getattr(self, f.name) == getattr(other, f.name)
+            for f in fields(self)
+            if f.name != "odometry"
         )
 
     __hash__ = None

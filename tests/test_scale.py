@@ -228,24 +228,45 @@ def test_cli_over_the_cluster_reruns_a_killed_workers_episode_and_gives_the_seri
     assert json.loads(stdout)["episodes"] == EPISODES, stdout
 
 
-def test_ctrl_c_ends_every_ray_process_the_command_started():
-    cmd = [sys.executable, "-m", "egoseek", "eval", "--policy", "random", "--homes", "1",
-           "--episodes", "200", "--workers", "2", "--no-progress"]  # fmt: skip
+def interrupt(cmd: list[str], ready) -> tuple[subprocess.Popen, dict[int, str]]:
+    """Run ``cmd``, and once ``ready(pid)`` holds send it SIGINT as a terminal would; the ended
+    command and the processes it had started by then (pid -> command line)."""
     # SIGINT as in a terminal: a shell that started this run in the background (no job control)
     # would have it ignored, and the child inherits that
     cli = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
     try:
-        wait_for_episode_worker(lambda pid, pgid: pid in descendants(cli.pid))
-        started = descendants(cli.pid)
-        assert any("raylet" in processes().get(p, (0, 0, ""))[2] for p in started)
+        while not ready(cli.pid):
+            assert cli.poll() is None, cli.communicate()
+            time.sleep(0.05)
+        procs = processes()
+        started = {p: procs[p][2] for p in descendants(cli.pid) if p in procs}
         cli.send_signal(signal.SIGINT)
         cli.communicate(timeout=120)
     finally:
         cli.kill()
+    return cli, started
+
+
+def running(title: str):
+    """Whether a process with this title (a Ray task's or actor's) runs under ``pid``."""
+    return lambda pid: any(
+        processes().get(p, (0, 0, ""))[2].startswith(title) for p in descendants(pid)
+    )
+
+
+def assert_ended_with_nothing_left(cli: subprocess.Popen, started: dict[int, str]) -> None:
     assert cli.returncode == 130
     left = {p: processes()[p][2][:60] for p in started if p in processes()}
     assert not left, f"Ray processes left behind: {left}"
+
+
+def test_ctrl_c_ends_every_ray_process_the_command_started():
+    cmd = [sys.executable, "-m", "egoseek", "eval", "--policy", "random", "--homes", "1",
+           "--episodes", "200", "--workers", "2", "--no-progress"]  # fmt: skip
+    cli, started = interrupt(cmd, running("ray::_play_in_worker"))
+    assert any("raylet" in command for command in started.values())
+    assert_ended_with_nothing_left(cli, started)
 
 
 def test_ctrl_c_of_training_over_workers_ends_every_ray_process_it_started(tmp_path):
@@ -253,21 +274,7 @@ def test_ctrl_c_of_training_over_workers_ends_every_ray_process_it_started(tmp_p
     actors play: the command exits 130 and leaves no Ray process behind."""
     cmd = [sys.executable, "-m", "egoseek", "train", "--recipe", "paper", "--workers", "2",
            "--out", str(tmp_path / "run"), "--no-progress"]  # fmt: skip
-    cli = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                           preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
-    try:
-        while not any(processes().get(p, (0, 0, ""))[2].startswith("ray::RolloutActor.play")
-                      for p in descendants(cli.pid)):  # fmt: skip
-            assert cli.poll() is None, cli.communicate()
-            time.sleep(0.05)
-        started = descendants(cli.pid)
-        cli.send_signal(signal.SIGINT)
-        cli.communicate(timeout=120)
-    finally:
-        cli.kill()
-    assert cli.returncode == 130
-    left = {p: processes()[p][2][:60] for p in started if p in processes()}
-    assert not left, f"Ray processes left behind: {left}"
+    assert_ended_with_nothing_left(*interrupt(cmd, running("ray::RolloutActor.play")))
 
 
 def hang_up(server: socket.socket) -> None:
