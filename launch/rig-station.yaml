@@ -10,7 +10,7 @@ description: >-
   Foxglove server when asked), joining the robot's hub (--no-hub)
 arguments:
   - {name: character, default: biped, choices: [fetch, biped, pfnn], description: "the robot's motion generator"}
-  - {name: policy, default: default, description: "default (the shipped policy) | PATH to a policy.pt | random | noisy"}
+  - {name: policy, default: search, description: "search (the shipped policy; default: the same) | PATH to a policy.pt | planner-clone | random | noisy"}
   - {name: episodes, default: 3, description: "episodes to run, then the launch ends (0: run until Ctrl-C)"}
   - {name: T, default: 10, description: plan horizon (abstract steps)}
   - {name: M, default: 3, description: executed steps per plan (replanning every M)}

@@ -18,7 +18,7 @@ arguments:
   - {name: episodes, default: 3, description: "episodes to run, then the launch ends (0: until Ctrl-C)"}
   - {name: max_steps, default: 100, description: steps after which an episode times out}
   - {name: character, default: biped, choices: [fetch, biped, pfnn], description: the motion generator}
-  - {name: policy, default: default, description: "default | PATH to a policy.pt | random | noisy"}
+  - {name: policy, default: search, description: "search (the shipped policy; default: the same) | PATH to a policy.pt | planner-clone | random | noisy"}
   - {name: scene_seed, default: 0, description: procedural home seed}
   - {name: seed, default: 0, description: the first episode's seed}
   - {name: record, default: "", description: "record every topic to this MCAP file (empty: no recording)"}

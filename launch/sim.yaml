@@ -17,7 +17,7 @@ arguments:
   - {name: baud, default: 0, description: "dynamixel: the baud rate (0: the rig config's)"}
   - {name: config, default: "", description: "dynamixel: rig YAML (default: the packaged hardware/rig.yaml)"}
   - {name: on_shutdown, default: "", description: "dynamixel: hold | limp (default: the rig config's)"}
-  - {name: policy, default: default, description: "default (the shipped policy) | PATH to a policy.pt | random | noisy"}
+  - {name: policy, default: search, description: "search (the shipped policy; default: the same) | PATH to a policy.pt | planner-clone | random | noisy"}
   - {name: episodes, default: 3, description: "episodes to run, then the launch ends (0: run until Ctrl-C)"}
   - {name: max_steps, default: 100, description: steps after which an episode times out}
   - {name: T, default: 10, description: plan horizon (abstract steps)}

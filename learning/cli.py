@@ -28,14 +28,14 @@ DAgger rounds (and the search recipe's PPO iterations) are the serial ones, the 
 an actor-learner, seeded per episode but not bit for bit the serial run (docs/scale.md)."""
 
 EVAL_EXAMPLES = """examples:
-  egoseek eval --policy default --episodes 100 --camera-height 1.65 --placement no-cabinets --seed 0 --json
+  egoseek eval --policy search --episodes 100 --camera-height 1.65 --placement no-cabinets --seed 0 --json
   egoseek eval --policy runs/cpu/policy.pt --split held-out --placement everywhere --json
   egoseek eval --policy frontier --scene some_home.glb --episodes 50 --json
   egoseek eval --table1 --out results/          # Table 1, the head ablation and the baselines
 
-  egoseek eval --policy default --zero-input hint --json          # an input ablation
+  egoseek eval --policy search --zero-input depth,map --json      # an input ablation
   egoseek eval --policy planner --odometry-noise 0.02,0.02 --json # noisy odometry
-  egoseek eval --policy default --episodes 100 --workers 2 --json # over 2 local Ray workers
+  egoseek eval --policy search --episodes 100 --workers 2 --json  # over 2 local Ray workers
   egoseek eval --table1 --workers 8 --address auto --out results/ # over a `ray start` cluster
 
 --json prints {"success_rate", "spl", "mean_steps", "collisions_per_episode", "episodes"}.
@@ -44,8 +44,8 @@ results episode by episode as --workers 1, which plays them in this process (doc
 
 --zero-input NAME[,NAME] zeroes inputs while everything else runs unchanged. A trained policy
 zeroes inputs of its network (its map and memory are still built from the real frames):
-  default.pt (the cloned planner): depth, mask, head, map, target, blocked, hint, prev_action
-  a --recipe search policy: depth, map, mask, head, height, target, blocked
+  search (a --recipe search policy): depth, map, mask, head, height, target, blocked
+  planner-clone (a --recipe cpu policy): depth, mask, head, map, target, blocked, hint, prev_action
 A policy without a network has its observation zeroed before it acts:
   planner, frontier, random: depth, mask, head, odometry (the body seems never to move)
 An unknown name is refused with the list of the policy's own.
@@ -53,10 +53,12 @@ An unknown name is refused with the list of the policy's own.
 --odometry-noise XY,YAW adds zero-mean Gaussian noise to each moving step of the odometry a
 policy builds its map with: XY metres on the forward and left components, YAW radians
 (the issue's protocol: 0.02,0.02). The scenarios are the same with or without it.
-Policies: default (shipped: the cloned planner), search (shipped: the learned searcher,
-learning/policies/search.md; search-nohead: its head locked at -0.35 rad), a policy.pt path (or a run folder), random, noisy (random until the
-target is seen, then the default policy; noisy:PATH for another), frontier (map + frontiers +
-gaze sweeps, using odometry)."""
+Policies: search (the shipped policy, the learned searcher, learning/policies/search.md;
+default is another name for it; search-nohead: its head locked at -0.35 rad), planner-clone
+(shipped for comparison: the behaviour-cloned planner, the default before search,
+learning/policies/planner-clone.md), a policy.pt path (or a run folder), random, noisy (random
+until the target is seen, then search; noisy:PATH for another), frontier (map + frontiers +
+gaze sweeps, using odometry), planner (the hand-written searcher planner-clone copies)."""
 
 BENCH_EXAMPLES = """examples:
   egoseek bench train --json    # {"paper_update_s": .., "cpu_update_s": .., "env_steps_per_s": ..}
@@ -150,9 +152,10 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
                              epilog=EVAL_EXAMPLES, formatter_class=fmt)  # fmt: skip
     ev.add_argument(
         "--policy",
-        default="default",
-        help="default | search | PATH | random | noisy | frontier | frontier-simple | frontier-smooth | "
-        "planner | planner-forward",  # policy.BASELINES, not imported: keeps --help fast
+        default="search",
+        help="search (the shipped policy; default: the same) | search-nohead | planner-clone | "
+        "PATH | random | noisy | frontier | frontier-simple | frontier-smooth | planner | "
+        "planner-forward",  # policy.BASELINES, not imported: keeps --help fast
     )
     ev.add_argument("--episodes", type=int, default=100, help="scenarios per cell (100)")
     ev.add_argument(

@@ -1,7 +1,7 @@
 """Policies behind one interface, and the checkpoint format of a trained one.
 
 ```python
-policy = load_policy("default" | "path/to/policy.pt" | "random" | "noisy" | "frontier")
+policy = load_policy("search" | "path/to/policy.pt" | "random" | "noisy" | "frontier")
 policy.reset(info)                       # info from env.reset (only ``frontier`` needs it)
 action = policy.act(obs, deterministic=True, info=info)   # float32 [5] in [-1, 1]
 ```
@@ -33,8 +33,14 @@ from .replay import center_crop, resize_depth, to_uint8
 from .teachers import TEACHERS, make_teacher
 
 POLICY_FORMAT = "egoseek-policy/1"
-DEFAULT_POLICY = Path(__file__).parent / "policies" / "default.pt"
-SEARCH_POLICY = Path(__file__).parent / "policies" / "search.pt"  # the learned searcher (search.md)
+POLICIES = Path(__file__).parent / "policies"
+DEFAULT_POLICY = POLICIES / "search.pt"
+"""The shipped policy: the learned searcher (policies/search.md), ``search``; ``default`` is
+another name for it."""
+SHIPPED = ("search-nohead", "planner-clone")
+"""The other policies shipped beside it, ``POLICIES / NAME.pt``: the searcher's head-locked
+ablation, and the behaviour-cloned ``planner`` that was the default before it
+(policies/planner-clone.md)."""
 BASELINES = ("random", "noisy", *TEACHERS)
 
 
@@ -244,19 +250,21 @@ def policy_payload(
 def no_default_message() -> str:
     return (
         f"no shipped policy at {DEFAULT_POLICY}: train one with "
-        "`egoseek train --recipe cpu --out runs/cpu`, then pass `--policy runs/cpu/policy.pt` "
-        f"(or copy it to {DEFAULT_POLICY} with a model card beside it)"
+        "`egoseek train --recipe search --out runs/search`, then pass "
+        f"`--policy runs/search/policy.pt` (or copy it to {DEFAULT_POLICY} with a model card "
+        "beside it)"
     )
 
 
 def load_policy(name: str | Path, device: str = "cpu", seed: int | None = None):
-    """``default``, ``search`` (the shipped learned searcher, goal_policy.py; ``search-nohead``:
-    its head-locked ablation), a path to a
+    """``search`` (the shipped policy: the learned searcher, goal_policy.py; ``default`` is
+    another name for it), ``search-nohead`` (its head-locked ablation), ``planner-clone`` (the
+    CPU recipe's behaviour-cloned ``planner``, the default before ``search``), a path to a
     ``policy.pt``, or a baseline: ``random``, ``noisy``, ``frontier``
     (``frontier-simple``: no head scan while walking, no side-steps), ``planner`` (the CPU
     recipe's teacher, planner_teacher.py; ``planner-forward``: it without side-steps).
 
-    ``noisy`` wraps the default policy; ``noisy:PATH`` wraps the policy at PATH.
+    ``noisy`` wraps the shipped policy; ``noisy:PATH`` wraps the policy at PATH (or named PATH).
     """
     name = str(name)
     if name == "random":
@@ -264,23 +272,24 @@ def load_policy(name: str | Path, device: str = "cpu", seed: int | None = None):
     if name in TEACHERS:
         return make_teacher(name)
     if name == "noisy" or name.startswith("noisy:"):
-        inner = name.partition(":")[2] or "default"
+        inner = name.partition(":")[2] or "search"
         return NoisyPolicy(load_policy(inner, device=device), seed)
-    if name == "default":
+    if name in ("search", "default"):
         if not DEFAULT_POLICY.is_file():
             raise PolicyError(no_default_message())
         return LearnedPolicy.load(DEFAULT_POLICY, device=device)
-    if name in ("search", "search-nohead"):
-        path = SEARCH_POLICY.with_name(name + ".pt")
+    if name in SHIPPED:
+        path = POLICIES / f"{name}.pt"
         if not path.is_file():
-            raise PolicyError(f"no shipped learned searcher at {path}: train one with "
-                              "`egoseek train --recipe search --out runs/search`")  # fmt: skip
+            recipe = "search --no-head" if name == "search-nohead" else "cpu"
+            raise PolicyError(f"no shipped {name} at {path}: train one with "
+                              f"`egoseek train --recipe {recipe} --out runs/{name}`")  # fmt: skip
         return LearnedPolicy.load(path, device=device)
     path = Path(name)
     if not path.exists():
         raise PolicyError(
-            f"unknown policy {name!r}: use default, search, random, noisy, frontier, planner or a "
-            "path to a policy.pt"
+            f"unknown policy {name!r}: use search (or default), search-nohead, planner-clone, "
+            "random, noisy, frontier, planner or a path to a policy.pt"
         )
     if path.is_dir():
         path = path / "policy.pt"

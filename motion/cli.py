@@ -62,7 +62,8 @@ run its episodes, with a progress bar from episode/status; then checks and lists
 OUT/run.mcap (every message), OUT/demo.mp4 (the live viewer's frames: a third-person view of
 the home with the character, its plan, gaze and the target; the first-person depth beside it),
 OUT/summary.png (the paths on the home's map) and OUT/launch.log (every node's output).
---policy auto: the shipped policy (learning/policies/default.pt) if there is one, else random.
+--policy auto: the shipped policy, the learned searcher (search: learning/policies/search.pt),
+if there is one, else random.
 Exit code: 0 done, 1 the run failed (the log's last lines are printed), 2 a bad argument."""
 
 
@@ -118,7 +119,9 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     ev.add_argument("--scene", default="1000", help="home seed(s) or a mesh file (1000)")
     ev.add_argument("--placement", default="no-cabinets", choices=["no-cabinets", "everywhere"])
     ev.add_argument("--max-steps", type=int, default=100, help="executed steps per episode (100)")
-    ev.add_argument("--policy", default="default", help="default, a policy.pt, random, frontier")
+    ev.add_argument("--policy", default="search",
+                    help="search (the shipped policy; default: the same), a policy.pt, "
+                         "planner-clone, random, frontier")  # fmt: skip
     ev.add_argument("--pfnn-weights", help="folder of the PFNN weights (for --character pfnn)")
     ev.add_argument(
         "--fetch-mode", default="direct", choices=["direct", "pursuit"], help="fetch's controller"
@@ -157,7 +160,7 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
         formatter_class=fmt,
     )
     bp.add_argument("--character", default="biped", choices=["fetch", "biped"])
-    bp.add_argument("--policy", default="auto", help="auto (default if shipped, else random), ...")
+    bp.add_argument("--policy", default="auto", help="auto (search if shipped, else random), ...")
     bp.add_argument("--T", type=int, default=10, help="plan horizon (10)")
     bp.add_argument("--M", type=int, default=3, help="executed steps per plan (3)")
     bp.add_argument("--duration", type=float, default=15.0, help="seconds measured (15)")
@@ -230,8 +233,7 @@ def cmd_eval_fullbody(args: argparse.Namespace) -> int:
         }
         policies = {"policy": load_policy(args.policy, seed=args.seed)}
         if any(kind == "noisy" for kind, _ in specs.values()):
-            inner = "" if args.policy == "default" else f":{args.policy}"
-            policies["noisy"] = load_policy(f"noisy{inner}", seed=args.seed)
+            policies["noisy"] = load_policy(f"noisy:{args.policy}", seed=args.seed)
     except (PolicyError, PFNNWeightsError, ValueError) as exc:
         raise CliError(str(exc)) from None
 
@@ -334,7 +336,7 @@ def cmd_bench_pipeline(args: argparse.Namespace) -> int:
 
     policy = args.policy
     if policy == "auto":
-        policy = "default" if DEFAULT_POLICY.is_file() else "random"
+        policy = "search" if DEFAULT_POLICY.is_file() else "random"
     if not 1 <= args.M <= args.T:
         raise CliError(f"need 1 <= M <= T, got M={args.M} T={args.T}")
     try:
@@ -373,11 +375,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
         raise CliError("--character pfnn needs --pfnn-weights DIR (see docs/motion.md)")
     policy = args.policy
     if policy == "auto":
-        policy = "default" if DEFAULT_POLICY.is_file() else "random"
+        policy = "search" if DEFAULT_POLICY.is_file() else "random"
         if policy == "random":
             print(f"egoseek: no shipped policy at {DEFAULT_POLICY}: the demo uses random actions",
                   file=sys.stderr)  # fmt: skip
-    policy_text = {"default": f"the shipped policy ({DEFAULT_POLICY})",
+    shipped = f"the shipped policy, the learned searcher ({DEFAULT_POLICY})"
+    policy_text = {"search": shipped, "default": shipped,
                    "random": "random actions"}.get(policy, policy)  # fmt: skip
     files = DemoFiles(Path(args.out), video_wanted=not args.no_video)
     try:  # an --out that cannot be created or written: now, not after the run

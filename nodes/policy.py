@@ -18,7 +18,9 @@ class Params:
     """Which policy serves, how, and on how many threads."""
 
     policy: str = param(
-        "default", "default | a path to a policy.pt | random | noisy (or another load_policy name)"
+        "search",
+        "search (the shipped policy; default: the same) | a path to a policy.pt | planner-clone | "
+        "random | noisy (or another load_policy name)",
     )
     deterministic: bool = param(True, "evaluation mode: the same observation gives the same action")
     stream: bool = param(True, "also turn camera/depth + head/state into policy/action")

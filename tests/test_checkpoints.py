@@ -77,5 +77,12 @@ def test_checkpoints_with_numpy_arrays_and_tensors_load(tmp_path):
     assert loaded["rng"] == state["rng"]
 
 
-def test_the_shipped_policy_loads():
-    assert load_policy("default").act is not None
+def test_the_shipped_policies_load():
+    from egoseek.learning.goal_policy import GoalMapPolicy
+    from egoseek.learning.policy import DEFAULT_POLICY, LearnedPolicy
+
+    assert DEFAULT_POLICY.name == "search.pt"
+    for name in ("search", "default"):  # default: another name for the shipped searcher
+        assert isinstance(load_policy(name), GoalMapPolicy)
+    clone = load_policy("planner-clone")  # the default before it, kept for comparison
+    assert isinstance(clone, LearnedPolicy) and "hint" in clone.input_names

@@ -13,8 +13,8 @@ from egoseek.learning.policy import load_policy
 from egoseek.sim.task import SearchEnv
 
 
-def test_the_shipped_policy_zeroes_inputs_of_its_network_only():
-    policy = load_policy("default")
+def test_the_planner_clone_zeroes_inputs_of_its_network_only():
+    policy = load_policy("planner-clone")  # the CPU recipe's network: its vector has the hint
     assert input_names(policy) == ("depth", "mask", "head", "map", "target", "blocked", "hint",
                                    "prev_action")  # fmt: skip
     env = SearchEnv(scene=1, randomize_height=False, camera_height=1.65, height_noise=0.0)

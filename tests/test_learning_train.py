@@ -185,8 +185,9 @@ def test_policy_errors_say_what_to_do(tmp_path, monkeypatch):
     import egoseek.learning.policy as policy_module
 
     monkeypatch.setattr(policy_module, "DEFAULT_POLICY", tmp_path / "missing.pt")
-    with pytest.raises(PolicyError, match="egoseek train --recipe cpu"):
-        load_policy("default")
+    for name in ("search", "default"):  # default: another name for the shipped policy
+        with pytest.raises(PolicyError, match="egoseek train --recipe search"):
+            load_policy(name)
     with pytest.raises(PolicyError, match="unknown policy"):
         load_policy("no-such-policy")
     (tmp_path / "junk.pt").write_text("not a checkpoint")

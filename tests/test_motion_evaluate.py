@@ -121,20 +121,21 @@ def test_eval_fullbody_abstract_body_runs_the_slower_body(tmp_path):
     assert free["path_length"] != body["path_length"]  # the body changed what was walked
 
 
-def test_the_policy_plans_its_path_hint_for_the_body_it_drives():
-    """The replanner tells a memory policy the radius its plans keep (fetch's 0.28 m base, the
-    biped's 0.25 m), and an abstract model with fetch's footprint does the same."""
+def test_the_policy_plans_its_way_for_the_body_it_drives():
+    """The replanner tells a memory policy (the shipped searcher: its executor's way over its map)
+    the radius its plans keep (fetch's 0.28 m base, the biped's 0.25 m), and an abstract model
+    with fetch's footprint does the same."""
     from egoseek.learning.policy import load_policy
     from egoseek.motion.evaluate import run_abstract_episode, run_episode
     from egoseek.sim.task import SearchEnv
 
-    policy = load_policy("default")
+    policy = load_policy("search")
     _, config = parse_method("ours:1", 3)
     for character, radius in (("fetch", 0.28), ("biped", 0.25)):
         env = SearchEnv(scene=1000, randomize_height=False, height_noise=0.0, max_steps=2)
         run_episode(env, policy, make_generator(character), config, seed=1000, max_steps=2)
-        assert policy.memory.body_radius == radius
+        assert policy.smap.body_radius == radius
     wide = abstract_body(make_generator("fetch"), limits=("footprint",))
     env = SearchEnv(scene=1000, randomize_height=False, height_noise=0.0, agent_config=wide)
     run_abstract_episode(env, policy, seed=1000, max_steps=2)
-    assert policy.memory.body_radius == 0.28
+    assert policy.smap.body_radius == 0.28

@@ -42,7 +42,9 @@ def test_arguments_reach_the_nodes_that_use_them():
     assert nodes["camera"]["params"]["max_steps"] == 40
     assert nodes["camera"]["params"]["body_radius"] == 0.31
     widest = max(nominal(character)[0] for character in ("fetch", "biped", "pfnn"))
-    assert resolved()["camera"]["params"]["body_radius"] == widest  # fits every character
+    plain = resolved()
+    assert plain["camera"]["params"]["body_radius"] == widest  # fits every character
+    assert plain["policy"]["params"]["policy"] == "search"  # the shipped learned searcher
     assert nodes["policy"]["params"] == {"policy": "random", "stream": False, "seed": 0}
     assert nodes["recorder"]["params"]["path"] == "r.mcap"
     assert "recorder" not in resolved("policy:=random")  # no record:=, no recorder

@@ -126,8 +126,8 @@ def test_policy_node_refuses_frontier_and_a_missing_policy(spawn_node, tmp_path)
     assert "unknown policy" in proc.output()
 
 
-def test_policy_node_serves_the_shipped_default(spawn_node, make_node):
-    spawn_node(NODE, params={"stream": False})  # policy: default
+def test_policy_node_serves_the_shipped_policy(spawn_node, make_node):
+    spawn_node(NODE, params={"stream": False})  # policy: search, the shipped learned searcher
     client = make_node("caller").client("policy/act", ActRequest, ActReply)
     assert client.wait_for_service(20.0)
     depth, mask = frames(3)
@@ -136,7 +136,7 @@ def test_policy_node_serves_the_shipped_default(spawn_node, make_node):
                      state=state, episode=1)  # fmt: skip
     reply = client.call(req, timeout=10.0)
     assert reply.action.shape == (5,) and np.all(np.abs(reply.action) <= 1)
-    if load_policy("default").needs_state:  # the CPU recipe's policy keeps a map
-        with pytest.raises(Exception, match="odometry"):
-            client.call(ActRequest(depth=depth, mask_features=mask_features(mask)), timeout=10.0)
-        assert client.call(req, timeout=10.0).action.shape == (5,)  # and it keeps serving
+    assert load_policy("search").needs_state  # the learned searcher keeps a map
+    with pytest.raises(Exception, match="odometry"):
+        client.call(ActRequest(depth=depth, mask_features=mask_features(mask)), timeout=10.0)
+    assert client.call(req, timeout=10.0).action.shape == (5,)  # and it keeps serving

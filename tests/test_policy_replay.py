@@ -66,7 +66,7 @@ def test_replaying_a_runs_observations_into_a_fresh_policy_gives_its_actions(
     hub, spawn_node, make_node, tmp_path
 ):
     run, replay = tmp_path / "run.mcap", tmp_path / "replay.mcap"
-    stream = {"policy": "default", "stream": True}  # the shipped policy, which keeps a map
+    stream = {"policy": "search", "stream": True}  # the shipped policy, which keeps a map
     policy = spawn_node("egoseek.nodes.policy", name="policy", params=stream)
     recorder = record(spawn_node, run, ",".join((*OBSERVED, "policy/action")), "recorder")
     camera = spawn_node("egoseek.nodes.camera", name="camera", params={"rate": 0.0})
@@ -95,7 +95,9 @@ def test_replaying_a_runs_observations_into_a_fresh_policy_gives_its_actions(
     stop_recording(recorder)
     recorded = [m.decode() for m in LogReader(run).messages(["policy/action"])]
     assert len(recorded) == POSES and len(list(LogReader(run).messages(["camera/depth"]))) == POSES
-    assert all(isinstance(m.decode(), DepthImage) for m in LogReader(run).messages(["camera/depth"]))
+    assert all(
+        isinstance(m.decode(), DepthImage) for m in LogReader(run).messages(["camera/depth"])
+    )
     camera.stop()
     policy.stop()
 
