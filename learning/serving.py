@@ -33,7 +33,7 @@ class PolicyServer:
         if getattr(policy, "name", "").startswith("frontier"):
             raise ValueError(
                 "the frontier baseline keeps no fork of its map for imagined requests and cannot serve the graph; "
-                "use a trained policy (default or a policy.pt), random or noisy"
+                "use a trained policy (search, the shipped one, or a policy.pt), random or noisy"
             )
         self.policy = policy
         self.history = int(history)
