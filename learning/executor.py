@@ -6,7 +6,8 @@ look* (another cell); this module only executes that step, as a motor skill woul
 - the body takes one step along the shortest way over the searcher's own fine grid
   (``SearchMap.fine``) to the chosen cell (``way_to``: through seen floor and, optimistically,
   unknown space), turning towards the way and side-stepping onto it; when the cell is the
-  target's, the way leads to the target's estimate itself, and the body stops short of it;
+  target's, the way leads to the target's estimate itself, and the body stops short of it
+  (further short of one over its eyes, ``stand_off_distance``, stepping back when nearer);
 - a body that cannot side-step (``ExecutorConfig.lateral`` False: fetch) turns on the spot until
   it roughly faces the way (``walk_heading``), then walks; it keeps its turn's direction while
   the way lies near straight behind it (``turn_bearing``); ``GoalMapPolicy.keep_goal`` holds
@@ -46,6 +47,8 @@ TURN_KEEP = math.pi / 4
 """A body that cannot side-step keeps turning the way it turned while the way lies within this
 of straight behind it (radians): there the bearing's sign is a toss-up, and a turn reversed at
 every step leaves the body turning back and forth on the spot."""
+BACK_SLACK = 0.05
+"""Metres nearer than its stand-off the body may stand before it steps back."""
 
 
 @dataclass(frozen=True)
@@ -58,6 +61,12 @@ class ExecutorConfig:
     """The body turns towards the way's point this far ahead."""
     approach_distance: float = 0.2
     """Stop this far (horizontally) from the target's estimate."""
+    high_stand_off: float = 0.4
+    """Stop this far from an estimate more than ``above_eyes`` over the camera, and step back to
+    it when nearer: what stands on a shelf over the eyes hides behind the shelf's edge from
+    below, and shows only from a step away (within the task's success radius, 0.5 m)."""
+    above_eyes: float = 0.2
+    """How far (m) over the camera an estimate calls for ``high_stand_off``."""
     target_radius: float = 0.6
     """A chosen cell this near the target's estimate means "go to the target"."""
     walk_heading: float = 0.8
@@ -138,6 +147,14 @@ def turn_bearing(bearing: float, last_turn: float, config: ExecutorConfig) -> fl
     return bearing + math.copysign(2.0 * math.pi, last_turn)
 
 
+def stand_off_distance(above_camera: float, config: ExecutorConfig) -> float:
+    """How near (m, horizontally) the body goes to a target estimate ``above_camera`` metres
+    over its camera (``high_stand_off`` when that is more than ``above_eyes``)."""
+    if above_camera > config.above_eyes:
+        return max(config.approach_distance, config.high_stand_off)
+    return config.approach_distance
+
+
 def aims_at_target(smap: SearchMap, goal_xy: np.ndarray, config: ExecutorConfig) -> bool:
     """A go cell at ``goal_xy`` means "go to the target": the map has an estimate within
     ``target_radius`` of it."""
@@ -162,10 +179,14 @@ def step_towards(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray, gaze_x
     # way to a point on one side of the table the target stands on, then the other, turns the
     # body back and forth in view of the target without a step nearer.
     way = way_to(smap, state, goal_xy if to_target is None else target[:2])
+    back = 0.0
     if to_target is not None:
         distance = math.hypot(*to_target)
-        room = max(distance - config.approach_distance, 0.0)
-        if way is not None and way[2] > 0:
+        stand_off = stand_off_distance(float(target[2]) - state[3], config)
+        room = max(distance - stand_off, 0.0)
+        if distance < stand_off - BACK_SLACK:
+            back = stand_off - distance  # too near to see it: step back, facing it
+        elif way is not None and way[2] > 0:
             step = min(way[2], config.stride, room)
             move = (way[0] * step, way[1] * step) if step > 0.02 else None
         elif room > 0 and not smap.blocked:  # on the way's last cell: straight at it
@@ -185,6 +206,11 @@ def step_towards(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray, gaze_x
         action[1] = move[1] / MAX_STEP[1] if config.lateral else 0.0
     elif face is not None:
         action[2] = turn_bearing(face, last_turn, config) / MAX_STEP[2]
+        if back > 0:
+            step = min(back, MAX_STEP[0])
+            forward, left = (-v / distance * step for v in to_target)
+            action[0] = forward / MAX_STEP[0]
+            action[1] = left / MAX_STEP[1] if config.lateral else 0.0
     action[:3] = np.clip(action[:3], -1.0, 1.0)
     action[3:] = look_at(smap, state, gaze_xy, turn=float(action[2]) * MAX_STEP[2])
     return np.clip(action, -1.0, 1.0).astype(np.float32)

@@ -349,12 +349,10 @@ def imagination_copies(
     imagines as itself)."""
     from egoseek.learning.policy import LearnedPolicy
 
-    if isinstance(policy, LearnedPolicy):
-        if not policy.needs_state:
-            return None
-        return lambda: policy_callable(
-            policy.fork(), deterministic, body_radius, sidesteps
-        )  # same weights
+    if isinstance(policy, LearnedPolicy) and not policy.needs_state:
+        return None
+    if hasattr(policy, "fork"):  # a learned policy: the same weights, its own memory
+        return lambda: policy_callable(policy.fork(), deterministic, body_radius, sidesteps)
     return lambda: policy_callable(copy.deepcopy(policy), deterministic, body_radius, sidesteps)
 
 

@@ -7,7 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from egoseek.learning.executor import TURN_KEEP, ExecutorConfig, step_towards, turn_bearing, way_to
+from egoseek.learning.executor import (
+    TURN_KEEP,
+    ExecutorConfig,
+    step_towards,
+    turn_bearing,
+    way_to,
+)
 from egoseek.learning.mapping import OccupancyMap
 from egoseek.learning.scan_match import MatchConfig, likelihood_field, match
 from egoseek.learning.search_map import LAYERS, VECTOR, SearchMap, compose, invert
@@ -146,3 +152,23 @@ def test_going_to_the_target_the_way_leads_to_its_estimate_whichever_cell_beside
         sides[0], step_towards(smap, state, smap.target_xyz[:2], smap.target_xyz[:2])
     )
     assert sides[0][0] > 0  # it walks on, towards the table
+
+
+def test_a_target_over_the_eyes_is_approached_to_a_step_away():
+    """A shelf top over the camera hides what stands on it from right below: the body stops
+    ``high_stand_off`` from such an estimate and steps back when nearer, facing it; one below
+    the eyes it walks on to."""
+    smap = open_room()
+    config = ExecutorConfig()
+    smap.target_xyz = np.array([-1.0, 0.0, 1.9])  # 0.85 m over a camera at 1.05 m
+    target = smap.target_xyz[:2]
+
+    def standing(x: float) -> np.ndarray:  # on the line x, facing the estimate (-x)
+        return np.array([x, 0.0, math.pi, 1.05, 0.0, 0.0])
+
+    too_near = step_towards(smap, standing(-1.0 + 0.25), target, target, config)
+    assert too_near[0] < 0 and abs(too_near[1]) < 1e-6 and abs(too_near[2]) < 0.05
+    at_stand_off = step_towards(smap, standing(-1.0 + config.high_stand_off), target, target)
+    assert abs(at_stand_off[0]) < 1e-6  # neither on nor back
+    smap.target_xyz = np.array([-1.0, 0.0, 0.9])  # on a table, below the eyes
+    assert step_towards(smap, standing(-1.0 + 0.4), target, target, config)[0] > 0
