@@ -25,6 +25,8 @@ PAPER = {  # Table 1 of the paper: success, abstract model, one home
 
 
 ROW_LABELS = {
+    "search": "search (learned: its own map from its frames and odometry)",
+    "no-head (ablation)": "no-head ablation (the same recipe, head locked)",
     "frontier": "frontier (hand-written: map, frontiers, sweeps)",
     "planner": "planner (hand-written: map, Dijkstra, head scan)",
     "random": "random actions",
@@ -70,8 +72,11 @@ def run_table1(rows: dict[str, object], out: str | Path, episodes: int = 100, se
 
 
 def markdown(report: dict) -> str:
+    xy, yaw = report.get("odometry_noise", (0.0, 0.0))
+    noise = f", odometry noise {xy:g} m / {yaw:g} rad per moving step" if xy or yaw else ""
     lines = [
-        f"# Table 1 (success rate / SPL), {report['episodes']} episodes per cell, seed {report['seed']}",
+        f"# Table 1 (success rate / SPL), {report['episodes']} episodes per cell, seed "
+        f"{report['seed']}{noise}",
         "",
         "| policy | homes | height | no-cabinets | everywhere | paper (no-cab / every) |",
         "|---|---|---|---|---|---|",
@@ -112,8 +117,10 @@ def plot(report: dict, path: Path) -> None:
     ax.set_ylabel("success rate")
     ax.set_ylim(0, 1)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    xy, yaw = report.get("odometry_noise", (0.0, 0.0))
+    noise = f", odometry noise {xy:g} m / {yaw:g} rad per step" if xy or yaw else ""
     ax.set_title(report.get("title", f"Search success at 1.65 m, {report['homes']} procedural homes "
-                                     f"per split, {report['episodes']} episodes per bar"),
+                                     f"per split, {report['episodes']} episodes per bar{noise}"),
                  fontsize=10)  # fmt: skip
     fig.tight_layout()
     fig.savefig(path, dpi=120)
