@@ -19,6 +19,7 @@ TRAIN_EXAMPLES = """examples:
   egoseek train --recipe search --out runs/search                # the learned searcher: DAgger, then PPO
   egoseek train --recipe search --workers 2 --out runs/search    # its episodes on 2 Ray workers (docs/scale.md)
   egoseek train --recipe search --no-head --out runs/search-nohead   # its head locked at -0.35 rad
+  egoseek train --recipe search --from-policy search --rl-iterations 20 --out runs/search-rl   # PPO from the shipped weights
   tensorboard --logdir runs/                                     # the scalars
 
 Writes OUT/checkpoint.pt (resumable), OUT/policy.pt (the policy: pass it to --policy), OUT/tb/
@@ -141,6 +142,11 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     )
     search.add_argument("--rl-episodes", type=int, help="episodes per PPO iteration (16)")
     search.add_argument("--homes", dest="train_homes", type=int, help="training homes 0..N-1 (50)")
+    search.add_argument("--rl-lr", type=float, help="PPO's learning rate (1e-4)")
+    search.add_argument("--from-policy", metavar="POLICY",
+                        help="skip imitation: start the PPO iterations from this trained "
+                             "searcher's weights (a policy.pt, or search); its policy-imitation.pt "
+                             "is them unchanged")  # fmt: skip
     search.add_argument("--teacher", choices=("exit", "target"),
                         help="go labels: target (default: the target's cell) or exit (where the way "
                              "to the target enters unseen space on the student's own map)")  # fmt: skip
@@ -232,7 +238,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     _check_device(args.device)
     if args.recipe == "search":
         return _train_search(args)
-    given = [k for k in (*SEARCH_COUNTS, "teacher") if getattr(args, k) is not None]
+    given = [k for k in (*SEARCH_COUNTS, "teacher", "rl_lr", "from_policy")
+             if getattr(args, k) is not None]  # fmt: skip
     if given:
         flags = ", ".join(_flag(k) for k in given)
         raise CliError(
@@ -265,13 +272,13 @@ def _flag(field: str) -> str:
 def _train_search(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from .goal_run import train_search
+    from .goal_run import start_from_policy, train_search
     from .goal_train import SearchRecipe
 
     if args.steps is not None or args.device != "cpu":
         raise CliError("--recipe search takes --rounds, --episodes-per-round, --updates-per-round, "
-                       "--rl-iterations, --rl-episodes, --homes, --teacher and --no-head (not --steps or "
-                       "--device)")  # fmt: skip
+                       "--rl-iterations, --rl-episodes, --rl-lr, --homes, --teacher, --from-policy "
+                       "and --no-head (not --steps or --device)")  # fmt: skip
     changes = {k: v for k in SEARCH_COUNTS if (v := getattr(args, k)) is not None}
     for key, value in changes.items():
         if value < (0 if key == "rl_iterations" else 1):
@@ -280,9 +287,22 @@ def _train_search(args: argparse.Namespace) -> int:
         changes["locked_tilt"] = NO_HEAD_TILT
     if args.teacher is not None:
         changes["teacher"] = args.teacher
+    if args.rl_lr is not None:
+        if not 0 < args.rl_lr < 1:
+            raise CliError(f"--rl-lr must be in (0, 1), got {args.rl_lr}")
+        changes["rl_lr"] = args.rl_lr
     recipe = dataclasses.replace(SearchRecipe(), **changes)
+    resume = args.resume
+    if args.from_policy is not None:
+        if args.resume:
+            raise CliError("--from-policy starts a run and --resume continues one: give one")
+        try:
+            recipe = start_from_policy(args.from_policy, recipe, args.out, seed=args.seed)
+        except FileExistsError as exc:
+            raise CliError(str(exc)) from None
+        resume = True
     with pool_from_args(args, "egoseek train") as pool:
-        summary = train_search(recipe, args.out, seed=args.seed, resume=args.resume,
+        summary = train_search(recipe, args.out, seed=args.seed, resume=resume,
                                progress_bar=not args.no_progress, pool=pool)  # fmt: skip
     print(json.dumps({"out": str(args.out), **summary,
                       "policy": str(Path(args.out) / "policy.pt")}))  # fmt: skip

@@ -70,6 +70,46 @@ def _load_checkpoint(out: Path, recipe: SearchRecipe) -> dict:
     return state
 
 
+def start_from_policy(policy: str | Path, recipe: SearchRecipe, out: str | Path,
+                      seed: int = 0) -> SearchRecipe:  # fmt: skip
+    """Write ``out/checkpoint.pt`` as if ``recipe``'s imitation had just ended with the weights
+    of the trained searcher ``policy`` (a path or a shipped name: ``search``), its DAgger rounds
+    done and a fresh optimiser, so that ``train_search(..., resume=True)`` runs only the PPO
+    iterations from it; ``policy-imitation.pt`` then holds its weights unchanged, and what RL
+    adds is measured against them. Returns ``recipe`` with the policy's rounds. A PolicyError
+    names what does not fit; a FileExistsError when ``out`` already has a run."""
+    import dataclasses
+
+    import torch
+
+    from .checkpoint import PolicyError
+    from .policy import load_policy
+
+    out = Path(out)
+    if (out / CHECKPOINT).exists():
+        raise FileExistsError(f"{out / CHECKPOINT} exists: continue that run with --resume, or "
+                              "give a new --out")  # fmt: skip
+    source = load_policy(policy)
+    if not isinstance(source, GoalMapPolicy):
+        raise PolicyError(f"{policy}: not a --recipe search policy (found {type(source).__name__})")
+    if source.config.to_dict() != recipe.net.to_dict():
+        raise PolicyError(f"{policy}: its network ({source.config.to_dict()}) is not this "
+                          f"recipe's ({recipe.net.to_dict()})")  # fmt: skip
+    if source.head_enabled != (recipe.locked_tilt is None):
+        raise PolicyError(f"{policy}: its head is {'free' if source.head_enabled else 'locked'}; "
+                          "give --no-head exactly for a head-locked policy")  # fmt: skip
+    recipe = dataclasses.replace(recipe, rounds=int(source.meta.get("rounds", recipe.rounds)))
+    net = source.net
+    optimiser = torch.optim.AdamW(net.parameters(), lr=recipe.lr, weight_decay=recipe.weight_decay)
+    out.mkdir(parents=True, exist_ok=True)
+    _save(out, CHECKPOINT, {"format": SEARCH_CHECKPOINT_FORMAT, "seed": seed,
+                            "recipe": recipe.to_dict(), "net": net.state_dict(),
+                            "optimiser": optimiser.state_dict(), "round": recipe.rounds,
+                            "rl_iteration": 0,
+                            "wall_s": float(source.meta.get("wall_s", 0.0))})  # fmt: skip
+    return recipe
+
+
 def train_search(recipe: SearchRecipe, out: str | Path, *, seed: int = 0, resume: bool = False,
                  progress_bar: bool = True, pool=None) -> dict:  # fmt: skip
     """Run (or resume) the recipe into ``out``: DAgger rounds, then PPO iterations; the last

@@ -22,7 +22,7 @@ from egoseek.learning.goal_policy import (
     cell_index,
     cell_point,
 )
-from egoseek.learning.goal_run import train_search
+from egoseek.learning.goal_run import start_from_policy, train_search
 from egoseek.learning.goal_train import (
     SMOKE,
     SearchRecipe,
@@ -269,6 +269,39 @@ def test_the_recipe_trains_resumes_to_the_same_weights_and_evaluates(tmp_path):
     result = evaluate(policy, episodes=1, split="held-out", homes=1, progress=False,
                       odometry_noise=(0.02, 0.02))  # fmt: skip
     assert 0.0 <= result["success_rate"] <= 1.0 and result["mean_steps"] > 0
+
+
+def test_ppo_starts_from_a_trained_searchers_weights(tmp_path, capsys):
+    """``--from-policy``: the PPO iterations start from a trained searcher's weights, with no
+    imitation; ``policy-imitation.pt`` is those weights unchanged, and RL moves them."""
+    imitated = SearchRecipe.from_dict({**SMOKE.to_dict(), "rl_iterations": 0})
+    train_search(imitated, tmp_path / "a", seed=3, progress_bar=False)
+    source, run = tmp_path / "a" / "policy.pt", tmp_path / "b"
+    recipe = start_from_policy(source, SMOKE, run)
+    assert recipe.rounds == imitated.rounds and recipe.rl_iterations == SMOKE.rl_iterations
+    summary = train_search(recipe, run, resume=True, progress_bar=False)
+    assert summary["iteration"] == SMOKE.rl_iterations and not (run / "dataset.npz").exists()
+    given = torch.load(source, weights_only=True)["net"]
+    kept = torch.load(run / "policy-imitation.pt", weights_only=True)["net"]
+    tuned = torch.load(run / "policy.pt", weights_only=True)["net"]
+    assert all(torch.equal(given[k], kept[k]) for k in given)
+    assert not all(torch.equal(given[k], tuned[k]) for k in given)
+    with pytest.raises(FileExistsError, match="--resume"):
+        start_from_policy(source, SMOKE, run)
+    with pytest.raises(PolicyError, match="is not this recipe's"):
+        start_from_policy("search", SMOKE, tmp_path / "c")  # the shipped, larger network
+    from egoseek.cli import main
+
+    base = ["train", "--recipe", "search", "--out", str(tmp_path / "d"), "--no-progress"]
+    for argv, message in ((base + ["--from-policy", str(source), "--resume"], "give one"),
+                          (base + ["--from-policy", "planner"], "not a --recipe search policy"),
+                          (base + ["--rl-lr", "2"], "--rl-lr must be in (0, 1), got 2.0"),
+                          ([*base[:2], "cpu", *base[3:], "--from-policy", "search"],
+                           "--from-policy: only --recipe search takes these")):  # fmt: skip
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "d").exists()  # nothing written by a refused run
 
 
 def test_files_that_are_not_its_policy_fail_with_one_line(tmp_path):
