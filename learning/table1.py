@@ -71,9 +71,14 @@ def run_table1(rows: dict[str, object], out: str | Path, episodes: int = 100, se
     return report
 
 
-def markdown(report: dict) -> str:
+def noise_text(report: dict) -> str:
+    """``", odometry noise X m / Y rad per moving step"``, or "" for a noise-free report."""
     xy, yaw = report.get("odometry_noise", (0.0, 0.0))
-    noise = f", odometry noise {xy:g} m / {yaw:g} rad per moving step" if xy or yaw else ""
+    return f", odometry noise {xy:g} m / {yaw:g} rad per moving step" if xy or yaw else ""
+
+
+def markdown(report: dict) -> str:
+    noise = noise_text(report)
     lines = [
         f"# Table 1 (success rate / SPL), {report['episodes']} episodes per cell, seed "
         f"{report['seed']}{noise}",
@@ -117,10 +122,9 @@ def plot(report: dict, path: Path) -> None:
     ax.set_ylabel("success rate")
     ax.set_ylim(0, 1)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    xy, yaw = report.get("odometry_noise", (0.0, 0.0))
-    noise = f", odometry noise {xy:g} m / {yaw:g} rad per step" if xy or yaw else ""
     ax.set_title(report.get("title", f"Search success at 1.65 m, {report['homes']} procedural homes "
-                                     f"per split, {report['episodes']} episodes per bar{noise}"),
+                                     f"per split, {report['episodes']} episodes per bar"
+                                     f"{noise_text(report)}"),
                  fontsize=10)  # fmt: skip
     fig.tight_layout()
     fig.savefig(path, dpi=120)
