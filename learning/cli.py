@@ -51,6 +51,11 @@ A policy without a network has its observation zeroed before it acts:
   planner, frontier, random: depth, mask, head, odometry (the body seems never to move)
 An unknown name is refused with the list of the policy's own.
 
+--executor NAME=VALUE[,NAME=VALUE] changes how a search policy's executor walks to the cells its
+network picks (learning/executor.py, ExecutorConfig), e.g. closer_after=1000,slide_after=1000
+turns off going nearer a target not yet found and sliding along an edge that blocks the body;
+--table1 applies it to --policy and its noisy row. An unknown name is refused with the list.
+
 --odometry-noise XY,YAW adds zero-mean Gaussian noise to each moving step of the odometry a
 policy builds its map with: XY metres on the forward and left components, YAW radians
 (the issue's protocol: 0.02,0.02). The scenarios are the same with or without it.
@@ -143,6 +148,10 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     search.add_argument("--rl-episodes", type=int, help="episodes per PPO iteration (16)")
     search.add_argument("--homes", dest="train_homes", type=int, help="training homes 0..N-1 (50)")
     search.add_argument("--rl-lr", type=float, help="PPO's learning rate (1e-4)")
+    search.add_argument("--rl-epochs", type=int, help="PPO passes over each iteration's steps (3)")
+    search.add_argument("--rl-target-kl", type=float,
+                        help="stop an iteration's PPO updates once the policy's approximate KL "
+                             "from the one that played passes this (0: never; 0)")  # fmt: skip
     search.add_argument("--from-policy", metavar="POLICY",
                         help="skip imitation: start the PPO iterations from this trained "
                              "searcher's weights (a policy.pt, or search); its policy-imitation.pt "
@@ -180,6 +189,8 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
                     help="zero these inputs of the policy (names: see below)")  # fmt: skip
     ev.add_argument("--odometry-noise", default=None, metavar="XY,YAW",
                     help="Gaussian odometry noise per moving step, metres and radians (0,0)")  # fmt: skip
+    ev.add_argument("--executor", default="", metavar="NAME=VALUE[,...]",
+                    help="set fields of a search policy's executor (see below)")  # fmt: skip
     ev.add_argument("--device", default="cpu", help="cpu or cuda")
     ev.add_argument("--json", action="store_true", help="print JSON")
     ev.add_argument(
@@ -261,7 +272,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 NO_HEAD_TILT = -0.35
 """``--recipe search --no-head``: the locked head's tilt (rad)."""
 SEARCH_COUNTS = ("rounds", "episodes_per_round", "updates_per_round", "rl_iterations",
-                 "rl_episodes", "train_homes")  # fmt: skip
+                 "rl_episodes", "rl_epochs", "train_homes")  # fmt: skip
 """The ``SearchRecipe`` counts ``train --recipe search`` takes as flags."""
 
 
@@ -277,8 +288,9 @@ def _train_search(args: argparse.Namespace) -> int:
 
     if args.steps is not None or args.device != "cpu":
         raise CliError("--recipe search takes --rounds, --episodes-per-round, --updates-per-round, "
-                       "--rl-iterations, --rl-episodes, --rl-lr, --homes, --teacher, --from-policy "
-                       "and --no-head (not --steps or --device)")  # fmt: skip
+                       "--rl-iterations, --rl-episodes, --rl-epochs, --rl-lr, --rl-target-kl, "
+                       "--homes, --teacher, --from-policy and --no-head (not --steps or "
+                       "--device)")  # fmt: skip
     changes = {k: v for k in SEARCH_COUNTS if (v := getattr(args, k)) is not None}
     for key, value in changes.items():
         if value < (0 if key == "rl_iterations" else 1):
@@ -291,6 +303,10 @@ def _train_search(args: argparse.Namespace) -> int:
         if not 0 < args.rl_lr < 1:
             raise CliError(f"--rl-lr must be in (0, 1), got {args.rl_lr}")
         changes["rl_lr"] = args.rl_lr
+    if args.rl_target_kl is not None:
+        if not 0 <= args.rl_target_kl < 1:
+            raise CliError(f"--rl-target-kl must be in [0, 1), got {args.rl_target_kl}")
+        changes["rl_target_kl"] = args.rl_target_kl
     recipe = dataclasses.replace(SearchRecipe(), **changes)
     resume = args.resume
     if args.from_policy is not None:
@@ -322,8 +338,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         return _table1(args, noise)
     from .ablation import parse_names, zero_inputs
 
-    policy = zero_inputs(load_policy(args.policy, device=args.device, seed=args.seed),
-                         parse_names(args.zero_input))  # fmt: skip
+    policy = load_policy(args.policy, device=args.device, seed=args.seed)
+    policy = zero_inputs(_with_executor(policy, args), parse_names(args.zero_input))
     episodes: list[dict] = []
     with pool_from_args(args, "egoseek eval") as pool:
         summary = evaluate(policy, episodes=args.episodes, camera_height=args.camera_height,
@@ -339,6 +355,24 @@ def cmd_eval(args: argparse.Namespace) -> int:
               f"{summary['mean_steps']:.1f} steps, {summary['collisions_per_episode']:.2f} "
               f"collisions per episode ({summary['episodes']} episodes)")  # fmt: skip
     return 0
+
+
+def _with_executor(policy, args: argparse.Namespace):
+    """``policy`` with ``--executor``'s fields set on its executor (a search policy's only)."""
+    if not args.executor:
+        return policy
+    import dataclasses
+
+    from .executor import parse_overrides
+
+    if not hasattr(policy, "executor"):
+        raise CliError(f"--executor: {args.policy} has no executor (only a --recipe search "
+                       "policy has: search, search-nohead, its policy.pt)")  # fmt: skip
+    try:
+        policy.executor = dataclasses.replace(policy.executor, **parse_overrides(args.executor))
+    except ValueError as exc:
+        raise CliError(f"--executor: {exc}") from None
+    return policy
 
 
 def _odometry_noise(args: argparse.Namespace):
@@ -358,7 +392,7 @@ def _table1(args: argparse.Namespace, noise=None) -> int:
 
     if not args.out:
         raise CliError("--table1 needs --out FOLDER")
-    main = load_policy(args.policy, device=args.device)
+    main = _with_executor(load_policy(args.policy, device=args.device), args)
     rows = {args.policy: main}
     if args.no_head_policy:
         rows["no-head (ablation)"] = load_policy(args.no_head_policy, device=args.device)
@@ -369,6 +403,8 @@ def _table1(args: argparse.Namespace, noise=None) -> int:
     learned = hasattr(main, "actor") or hasattr(main, "net")  # a trained policy of either kind
     if learned:  # the paper's noisy search wraps the policy under evaluation
         rows["noisy"] = load_policy(f"noisy:{args.policy}", device=args.device, seed=args.seed)
+        if args.executor:
+            _with_executor(rows["noisy"].inner, args)
     else:
         print("egoseek eval: --policy is not a trained policy, the noisy row is left out",
               file=sys.stderr)  # fmt: skip

@@ -18,6 +18,7 @@ look* (another cell); this module only executes that step, as a motor skill woul
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -67,12 +68,46 @@ class ExecutorConfig:
     below, and shows only from a step away (within the task's success radius, 0.5 m)."""
     above_eyes: float = 0.2
     """How far (m) over the camera an estimate calls for ``high_stand_off``."""
+    closer_after: int = 3
+    """Steps standing at the stand-off (the episode going on: not found yet) before the body
+    goes nearer the estimate: seen from below, the estimate lies on the target's near edge."""
+    closer_step: float = 0.1
+    """How much nearer (m) each further step standing takes it."""
+    slide_after: int = 2
+    """Moves blocked in a row after which the body slides along what stopped it (``slide``):
+    after one, the bump's mark on the map turns the way aside; when the way runs into the same
+    edge again (the escape cells near the body let it), only sliding gets the body on."""
     target_radius: float = 0.6
     """A chosen cell this near the target's estimate means "go to the target"."""
     walk_heading: float = 0.8
     """Walk forward only when the way is within this of the body's heading (else turn first)."""
     lateral: bool = True
     """Side-step onto the way (False for a body that cannot: fetch)."""
+
+
+def parse_overrides(text: str) -> dict:
+    """``ExecutorConfig`` fields from ``"name=value[,name=value]"`` (``egoseek eval
+    --executor``), each value of its field's type; a ValueError naming what is wrong."""
+    fields = {f.name: f.type for f in dataclasses.fields(ExecutorConfig)}
+    out = {}
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        name, sep, value = item.partition("=")
+        if not sep or name not in fields:
+            raise ValueError(f"{item!r}: expected NAME=VALUE with NAME one of {sorted(fields)}")
+        kind = {"float": float, "int": int, "bool": _boolean}[fields[name]]
+        try:
+            out[name] = kind(value)
+        except ValueError:
+            raise ValueError(f"{name}={value!r}: not of its type, {fields[name]}") from None
+    return out
+
+
+def _boolean(value: str) -> bool:
+    if value.lower() in ("1", "true", "yes"):
+        return True
+    if value.lower() in ("0", "false", "no"):
+        return False
+    raise ValueError(value)
 
 
 def way_path(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray) -> np.ndarray | None:
@@ -147,12 +182,37 @@ def turn_bearing(bearing: float, last_turn: float, config: ExecutorConfig) -> fl
     return bearing + math.copysign(2.0 * math.pi, last_turn)
 
 
-def stand_off_distance(above_camera: float, config: ExecutorConfig) -> float:
+def stand_off_distance(above_camera: float, config: ExecutorConfig, stood: int = 0) -> float:
     """How near (m, horizontally) the body goes to a target estimate ``above_camera`` metres
-    over its camera (``high_stand_off`` when that is more than ``above_eyes``)."""
+    over its camera (``high_stand_off`` when that is more than ``above_eyes``), after standing
+    ``stood`` steps at it without the episode ending (``closer_after``, ``closer_step``)."""
+    stand_off = config.approach_distance
     if above_camera > config.above_eyes:
-        return max(config.approach_distance, config.high_stand_off)
-    return config.approach_distance
+        stand_off = max(config.approach_distance, config.high_stand_off)
+    return max(stand_off - config.closer_step * max(stood - config.closer_after + 1, 0), 0.0)
+
+
+def at_stand_off(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray, config: ExecutorConfig,
+                 stood: int = 0) -> bool:  # fmt: skip
+    """The go cell at ``goal_xy`` is the target's and the body at map-frame ``state`` stands
+    within 2 cm of its stand-off from the estimate (or nearer)."""
+    if not aims_at_target(smap, goal_xy, config):
+        return False
+    target = smap.target_xyz
+    distance = math.dist(smap.body_frame(state, target[:2]), (0.0, 0.0))
+    return distance <= stand_off_distance(float(target[2]) - state[3], config, stood) + 0.02
+
+
+def slide(move: tuple[float, float], bump: np.ndarray | None) -> tuple[float, float]:
+    """The body-frame ``move`` without its part into ``bump`` (the body-frame unit of the last
+    move blocked): along the edge that stopped it, as a hand slides along a wall, not into the
+    edge again (the map's escape cells near the body let the way run into it)."""
+    if bump is None:
+        return move
+    into = move[0] * bump[0] + move[1] * bump[1]
+    if into <= 0:
+        return move
+    return move[0] - into * bump[0], move[1] - into * bump[1]
 
 
 def aims_at_target(smap: SearchMap, goal_xy: np.ndarray, config: ExecutorConfig) -> bool:
@@ -163,13 +223,19 @@ def aims_at_target(smap: SearchMap, goal_xy: np.ndarray, config: ExecutorConfig)
 
 
 def step_towards(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray, gaze_xy: np.ndarray,
-                 config: ExecutorConfig = ExecutorConfig(),
-                 last_turn: float = 0.0) -> np.ndarray:  # fmt: skip
+                 config: ExecutorConfig = ExecutorConfig(), last_turn: float = 0.0,
+                 stood: int = 0) -> np.ndarray:  # fmt: skip
     """The normalised action ``[dx, dy, dyaw, dtilt, dpan]`` that walks the body at map-frame
     ``state`` one step towards ``goal_xy`` and turns its head towards ``gaze_xy``;
     ``last_turn``: the body's last yaw step (``turn_bearing``; only a body without side-steps
-    reads it)."""
+    reads it); ``stood``: steps the body has stood at the target's estimate
+    (``stand_off_distance``). After ``slide_after`` moves blocked in a row it slides along what
+    stopped it (``slide``)."""
     move, face = None, None
+    bump = None  # a body that cannot side-step would turn to slide: it does not
+    if smap.bump is not None and smap.bumps >= config.slide_after and config.lateral:
+        c, s = math.cos(state[2]), math.sin(state[2])
+        bump = np.array([c * smap.bump[0] + s * smap.bump[1], -s * smap.bump[0] + c * smap.bump[1]])
     target = smap.target_xyz
     to_target = (
         smap.body_frame(state, target[:2]) if aims_at_target(smap, goal_xy, config) else None
@@ -182,25 +248,27 @@ def step_towards(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray, gaze_x
     back = 0.0
     if to_target is not None:
         distance = math.hypot(*to_target)
-        stand_off = stand_off_distance(float(target[2]) - state[3], config)
+        stand_off = stand_off_distance(float(target[2]) - state[3], config, stood)
         room = max(distance - stand_off, 0.0)
         if distance < stand_off - BACK_SLACK:
             back = stand_off - distance  # too near to see it: step back, facing it
         elif way is not None and way[2] > 0:
             step = min(way[2], config.stride, room)
-            move = (way[0] * step, way[1] * step) if step > 0.02 else None
-        elif room > 0 and not smap.blocked:  # on the way's last cell: straight at it
-            step = min(config.stride, room)
-            move = (to_target[0] / distance * step, to_target[1] / distance * step)
+            move = _some(slide((way[0] * step, way[1] * step), bump))
+        way_ends = way is None or way[2] == 0
+        if move is None and not back and room > 0 and (bump is not None or way_ends and not smap.blocked):  # fmt: skip
+            step = min(config.stride, room)  # on the way's last cell, or sliding: straight at it
+            move = slide((to_target[0] / distance * step, to_target[1] / distance * step), bump)
         if move is None:
             face = math.atan2(to_target[1], to_target[0])
     elif way is not None and way[2] > 0:
         step = min(way[2], config.stride)
-        move = (way[0] * step, way[1] * step)
+        move = _some(slide((way[0] * step, way[1] * step), bump))
     action = np.zeros(5)
     if move is not None:
         heading = math.atan2(move[1], move[0])
-        action[2] = turn_bearing(heading, last_turn, config) / MAX_STEP[2]
+        if bump is None:  # sliding, it side-steps without turning: a turn swings it back in
+            action[2] = turn_bearing(heading, last_turn, config) / MAX_STEP[2]
         if abs(heading) < config.walk_heading:
             action[0] = move[0] / MAX_STEP[0]
         action[1] = move[1] / MAX_STEP[1] if config.lateral else 0.0
@@ -214,6 +282,11 @@ def step_towards(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray, gaze_x
     action[:3] = np.clip(action[:3], -1.0, 1.0)
     action[3:] = look_at(smap, state, gaze_xy, turn=float(action[2]) * MAX_STEP[2])
     return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+
+def _some(move: tuple[float, float]) -> tuple[float, float] | None:
+    """``move``, or None when it is too short to take (2 cm)."""
+    return move if math.hypot(*move) > 0.02 else None
 
 
 def look_at(smap: SearchMap, state: np.ndarray, gaze_xy: np.ndarray, turn: float = 0.0):

@@ -31,7 +31,7 @@ import numpy as np
 
 from .body import executed_action, sensed_state
 from .checkpoint import PolicyError
-from .executor import ExecutorConfig, aims_at_target, step_towards
+from .executor import ExecutorConfig, aims_at_target, at_stand_off, step_towards
 from .replay import resize_depth, to_uint8
 from .search_map import LAYERS, VECTOR, SearchMap
 
@@ -264,6 +264,7 @@ class GoalMapPolicy:
         self.goal_logits: np.ndarray | None = None  # the last choice's go scores
         self.kept_goal: np.ndarray | None = None  # map-frame xy of the last go cell acted on
         self.turns = 0  # steps in a row the body turned on the spot (no side-steps: keep_goal)
+        self.stood = 0  # steps in a row the body stood at the target's estimate (executor)
 
     input_names = INPUTS
     image_size = 84
@@ -277,6 +278,7 @@ class GoalMapPolicy:
         self.goal_logits = None
         self.kept_goal = None
         self.turns = 0
+        self.stood = 0
 
     def fork(self) -> GoalMapPolicy:
         """A copy sharing the weights, with its own copy of the map (the replanner imagines)."""
@@ -385,11 +387,12 @@ class GoalMapPolicy:
         if not self.sidesteps and executor.lateral:
             executor = dataclasses.replace(executor, lateral=False)
         last_turn = 0.0 if executor.lateral else float(self.last_action[2])
-        if self.head_enabled:
-            action = step_towards(self.smap, state, goal_xy, gaze_xy, executor, last_turn)
-        else:
-            action = step_towards(self.smap, state, goal_xy, goal_xy, executor, last_turn)
+        look_xy = gaze_xy if self.head_enabled else goal_xy
+        action = step_towards(self.smap, state, goal_xy, look_xy, executor, last_turn, self.stood)
+        if not self.head_enabled:
             action[3:] = 0.0
+        standing = at_stand_off(self.smap, state, goal_xy, executor, self.stood)
+        self.stood = self.stood + 1 if standing else 0
         self.last_action = action
         return action.copy()
 

@@ -12,9 +12,11 @@ alone (the policy's advantages would otherwise be noise).
 
 Two choices protect what imitation taught: the value head reads the trunk's features detached
 (``goal_policy.build_net``), so regressing returns never reshapes the features the heatmaps use;
-and the choices are drawn at ``rl_temperature`` (below 1: nearer the argmax that evaluation
-takes, so RL improves the behaviour that is measured, not a much noisier one). Rewards are
-scaled by ``rl_reward_scale`` for the value regression and the advantages.
+the choices are drawn at ``rl_temperature`` (below 1: nearer the argmax that evaluation
+takes, so RL improves the behaviour that is measured, not a much noisier one); and an iteration's updates stop once the
+policy has moved ``rl_target_kl`` from the one that played (a 1000-way softmax fitted to a few
+dozen episodes otherwise flattens, and evaluation's argmax drifts). Rewards are scaled by
+``rl_reward_scale`` for the value regression and the advantages.
 """
 
 from __future__ import annotations
@@ -126,10 +128,14 @@ def update(net, optimiser, r: Rollout, recipe, rng: np.random.Generator, disc: n
     adv = (adv - adv.mean()) / (adv.std() + 1e-6)
     mask = torch.as_tensor(~disc)
     n = len(r.reward)
-    totals = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "clip_fraction": 0.0}
+    totals = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "clip_fraction": 0.0,
+              "approx_kl": 0.0}  # fmt: skip
     batches = 0
+    stopped = False
     net.train()
     for _ in range(recipe.rl_epochs):
+        if stopped:
+            break
         order = rng.permutation(n)
         for start in range(0, n, recipe.rl_minibatch):
             idx = order[start : start + recipe.rl_minibatch]
@@ -138,7 +144,14 @@ def update(net, optimiser, r: Rollout, recipe, rng: np.random.Generator, disc: n
             gaze_logp = torch.log_softmax(gaze_logits.masked_fill(mask, -1e9) / tau, 1)
             goal, gaze = torch.as_tensor(r.goal[idx]), torch.as_tensor(r.gaze[idx])
             logp = goal_logp.gather(1, goal[:, None])[:, 0] + gaze_logp.gather(1, gaze[:, None])[:, 0]  # fmt: skip
-            ratio = torch.exp(logp - torch.as_tensor(r.logp[idx]))
+            log_ratio = logp - torch.as_tensor(r.logp[idx])
+            ratio = torch.exp(log_ratio)
+            with torch.no_grad():  # Schulman's k3 estimate of KL(old || new), in float64:
+                d = log_ratio.double()  # in float32 a small KL cancels to 0
+                approx_kl = float((torch.expm1(d) - d).mean())
+            if not value_only and recipe.rl_target_kl > 0 and approx_kl > recipe.rl_target_kl:
+                stopped = True  # the policy moved as far as one iteration's data can say
+                break
             a = torch.as_tensor(adv[idx])
             clipped = torch.clamp(ratio, 1 - recipe.rl_clip, 1 + recipe.rl_clip)
             policy_loss = -torch.min(ratio * a, clipped * a).mean()
@@ -155,6 +168,7 @@ def update(net, optimiser, r: Rollout, recipe, rng: np.random.Generator, disc: n
             totals["value_loss"] += value_loss.item()
             totals["entropy"] += entropy.item()
             totals["clip_fraction"] += float(((ratio - 1).abs() > recipe.rl_clip).float().mean())
+            totals["approx_kl"] += approx_kl
             batches += 1
     net.eval()
-    return {k: v / max(batches, 1) for k, v in totals.items()}
+    return {**{k: v / max(batches, 1) for k, v in totals.items()}, "minibatches": batches}

@@ -96,6 +96,9 @@ class SearchRecipe:
     rl_epochs: int = 3
     rl_minibatch: int = 64
     rl_clip: float = 0.2
+    rl_target_kl: float = 0.0
+    """An iteration's policy updates stop when the approximate KL from the policy that played
+    passes this (0: never)."""
     rl_gamma: float = 0.99
     rl_lambda: float = 0.95
     rl_value_coef: float = 0.5

@@ -99,6 +99,8 @@ class SearchMap:
         self.target_guessed = False
         self.last_state: np.ndarray | None = None
         self.blocked = False
+        self.bump: np.ndarray | None = None  # map-frame unit of the last move blocked
+        self.bumps = 0  # moves blocked in a row
         self.sighted = False
 
     def to_map(self, state: np.ndarray) -> np.ndarray:
@@ -187,7 +189,8 @@ class SearchMap:
     def _blocked(self, state: np.ndarray, last_action: np.ndarray | None) -> bool:
         """The last move got less than half the translation asked for: a bumper; what lies just
         beyond the body in the asked direction becomes an obstacle."""
-        unit = bumped(self.last_state, state, last_action)
+        unit = self.bump = bumped(self.last_state, state, last_action)
+        self.bumps = 0 if unit is None else self.bumps + 1
         if unit is None:
             return False
         ahead = state[:2] + unit * (self.body_radius + 0.5 * self.cell)

@@ -286,6 +286,13 @@ def test_ppo_starts_from_a_trained_searchers_weights(tmp_path, capsys):
     tuned = torch.load(run / "policy.pt", weights_only=True)["net"]
     assert all(torch.equal(given[k], kept[k]) for k in given)
     assert not all(torch.equal(given[k], tuned[k]) for k in given)
+    full = json.loads((run / "metrics.jsonl").read_text().splitlines()[-1])
+    assert full["minibatches"] > 1  # the policy's iteration (after the value's warm-up)
+    held = dataclasses.replace(SMOKE, rl_target_kl=1e-12)  # a KL no update stays under
+    train_search(start_from_policy(source, held, tmp_path / "e"), tmp_path / "e", resume=True,
+                 progress_bar=False)  # fmt: skip
+    stopped = json.loads((tmp_path / "e" / "metrics.jsonl").read_text().splitlines()[-1])
+    assert stopped["minibatches"] == 1  # the first (the policy that played) is the only one
     with pytest.raises(FileExistsError, match="--resume"):
         start_from_policy(source, SMOKE, run)
     with pytest.raises(PolicyError, match="is not this recipe's"):
@@ -296,6 +303,8 @@ def test_ppo_starts_from_a_trained_searchers_weights(tmp_path, capsys):
     for argv, message in ((base + ["--from-policy", str(source), "--resume"], "give one"),
                           (base + ["--from-policy", "planner"], "not a --recipe search policy"),
                           (base + ["--rl-lr", "2"], "--rl-lr must be in (0, 1), got 2.0"),
+                          (base + ["--rl-target-kl", "-1"], "--rl-target-kl must be in [0, 1)"),
+                          (base + ["--rl-epochs", "0"], "--rl-epochs must be positive, got 0"),
                           ([*base[:2], "cpu", *base[3:], "--from-policy", "search"],
                            "--from-policy: only --recipe search takes these")):  # fmt: skip
         assert main(argv) == 2, argv

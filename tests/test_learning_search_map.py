@@ -10,6 +10,8 @@ import pytest
 from egoseek.learning.executor import (
     TURN_KEEP,
     ExecutorConfig,
+    at_stand_off,
+    stand_off_distance,
     step_towards,
     turn_bearing,
     way_to,
@@ -172,3 +174,39 @@ def test_a_target_over_the_eyes_is_approached_to_a_step_away():
     assert abs(at_stand_off[0]) < 1e-6  # neither on nor back
     smap.target_xyz = np.array([-1.0, 0.0, 0.9])  # on a table, below the eyes
     assert step_towards(smap, standing(-1.0 + 0.4), target, target, config)[0] > 0
+
+
+def test_a_body_standing_at_its_stand_off_without_the_episode_ending_goes_nearer():
+    """Seen from below, the estimate lies on the target's near edge: a body that has stood at
+    its stand-off ``closer_after`` steps (the task has not ended: not found) walks on."""
+    smap = open_room()
+    config = ExecutorConfig()
+    smap.target_xyz = np.array([-1.0, 0.0, 1.9])
+    target = smap.target_xyz[:2]
+    state = np.array([-1.0 + config.high_stand_off, 0.0, math.pi, 1.05, 0.0, 0.0])
+    assert at_stand_off(smap, state, target, config)
+    assert not at_stand_off(smap, state, np.array([2.0, 0.0]), config)  # another go cell
+    assert stand_off_distance(0.85, config, stood=config.closer_after - 1) == config.high_stand_off
+    assert stand_off_distance(0.85, config, stood=config.closer_after) < config.high_stand_off
+    assert stand_off_distance(0.85, config, stood=100) == 0.0
+    assert abs(step_towards(smap, state, target, target, config, stood=0)[0]) < 1e-6
+    assert step_towards(smap, state, target, target, config, stood=config.closer_after)[0] > 0
+
+
+def test_after_a_blocked_step_the_body_slides_along_what_stopped_it():
+    """A table edge below the camera's view stops the body 0.53 m from a target ahead and to
+    its right, again and again: pushing on into the edge never gets it nearer; side-stepping
+    along the edge, without turning, does. One bump alone changes nothing here (its mark on the
+    map turns the way aside)."""
+    smap = open_room()
+    smap.target_xyz = np.array([-1.0, 0.3, 0.9])
+    target = smap.target_xyz[:2]
+    state = np.array([-0.55, 0.05, math.pi, 1.05, 0.0, 0.0])  # facing -x; the target is to its right
+    unblocked = step_towards(smap, state, target, target)
+    assert unblocked[0] > 0.5  # on towards it
+    smap.bump, smap.bumps = np.array([-1.0, 0.0]), 1  # the last step, forward, was blocked
+    np.testing.assert_array_equal(step_towards(smap, state, target, target), unblocked)
+    smap.bumps = ExecutorConfig().slide_after  # ... and the one before: the way leads into the same edge
+    action = step_towards(smap, state, target, target)
+    assert abs(action[0]) < 1e-6 and action[2] == 0.0  # not into the edge, not turning
+    assert action[1] < 0  # to its right, along the edge towards the target
