@@ -149,6 +149,10 @@ def register(commands: argparse._SubParsersAction, bench: argparse._SubParsersAc
     search.add_argument("--homes", dest="train_homes", type=int, help="training homes 0..N-1 (50)")
     search.add_argument("--rl-lr", type=float, help="PPO's learning rate (1e-4)")
     search.add_argument("--rl-epochs", type=int, help="PPO passes over each iteration's steps (3)")
+    search.add_argument("--rl-distance-reward", choices=("negative", "progress"),
+                        help="equation 2's distance term for PPO: negative (as written: minus the "
+                             "distance while the target is visible; the default) or progress (the "
+                             "distance gained towards it while visible, as Savva et al.)")  # fmt: skip
     search.add_argument("--rl-target-kl", type=float,
                         help="stop an iteration's PPO updates once the policy's approximate KL "
                              "from the one that played passes this (0: never; 0)")  # fmt: skip
@@ -249,7 +253,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     _check_device(args.device)
     if args.recipe == "search":
         return _train_search(args)
-    given = [k for k in (*SEARCH_COUNTS, "teacher", "rl_lr", "from_policy")
+    given = [k for k in (*SEARCH_COUNTS, "teacher", "rl_lr", "rl_target_kl", "rl_distance_reward",
+                           "from_policy")
              if getattr(args, k) is not None]  # fmt: skip
     if given:
         flags = ", ".join(_flag(k) for k in given)
@@ -289,6 +294,7 @@ def _train_search(args: argparse.Namespace) -> int:
     if args.steps is not None or args.device != "cpu":
         raise CliError("--recipe search takes --rounds, --episodes-per-round, --updates-per-round, "
                        "--rl-iterations, --rl-episodes, --rl-epochs, --rl-lr, --rl-target-kl, "
+                       "--rl-distance-reward, "
                        "--homes, --teacher, --from-policy and --no-head (not --steps or "
                        "--device)")  # fmt: skip
     changes = {k: v for k in SEARCH_COUNTS if (v := getattr(args, k)) is not None}
@@ -303,6 +309,8 @@ def _train_search(args: argparse.Namespace) -> int:
         if not 0 < args.rl_lr < 1:
             raise CliError(f"--rl-lr must be in (0, 1), got {args.rl_lr}")
         changes["rl_lr"] = args.rl_lr
+    if args.rl_distance_reward is not None:
+        changes["rl_distance_reward"] = args.rl_distance_reward
     if args.rl_target_kl is not None:
         if not 0 <= args.rl_target_kl < 1:
             raise CliError(f"--rl-target-kl must be in [0, 1), got {args.rl_target_kl}")

@@ -97,7 +97,7 @@ def play_job(player: Player, job: Job) -> dict[str, Any] | Rollout:
     draw_odometry_noise(player, rng)
     if job.kind == PPO:
         return play_episode(player.policy, player.env, rl_seed(player.seed, job.index, job.episode),
-                            rng, player.recipe.rl_temperature)  # fmt: skip
+                            rng, player.recipe.rl_temperature, player.recipe.rl_distance_reward)  # fmt: skip
     return dagger_episode(player, job.index, job.episode, rng)
 
 

@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from egoseek.sim.task import REWARD_WEIGHTS
+
 from .goal_policy import GoalMapPolicy, to_tensors
 
 
@@ -44,18 +46,34 @@ class Rollout:
     episodes: int = 0
 
 
+def progress_reward(reward: float, distance: float, last_distance: float, visible: bool) -> float:
+    """Equation 2 with its distance term read as Savva et al.'s (whom the paper cites for it):
+    the distance gained towards the target while it is visible, not the distance itself. As
+    written (``-distance`` while visible, else 0) a target seen from afar costs metres a step
+    until it is reached, and not looking at it costs nothing: against the paper's own reason
+    for the term ("encourages the agent to move toward and look at the target")."""
+    if not visible:
+        return reward
+    return reward + REWARD_WEIGHTS[1] * (distance + (last_distance - distance))
+
+
 def play_episode(policy: GoalMapPolicy, env, seed: int, rng: np.random.Generator,
-                 temperature: float = 1.0) -> Rollout:  # fmt: skip
+                 temperature: float = 1.0, distance_reward: str = "negative") -> Rollout:  # fmt: skip
     """One episode from reset ``seed``, its choices sampled from the policy's softmaxes at
     ``temperature`` with ``rng``, the episode's own stream: so an episode's steps do not depend
-    on which episodes were played before it, nor where (a Ray worker, goal_collect.py)."""
+    on which episodes were played before it, nor where (a Ray worker, goal_collect.py).
+    ``distance_reward``: ``negative``, the env's reward (equation 2 as written); ``progress``,
+    its distance term as ``progress_reward`` reads it."""
     import torch
 
     keys = ("map", "depth", "vector")
     steps: dict[str, list] = {k: [] for k in (*keys, "goal", "gaze", "logp", "value", "reward",
                                                "done", "terminal")}  # fmt: skip
+    if distance_reward not in ("negative", "progress"):
+        raise ValueError(f"distance_reward must be 'negative' or 'progress', got {distance_reward!r}")
     obs, info = env.reset(seed=int(seed))
     policy.reset(info)
+    last_distance = float(info["distance"])
     done = False
     while not done:
         state, inputs = policy.observe(obs, info)
@@ -69,6 +87,9 @@ def play_episode(policy: GoalMapPolicy, env, seed: int, rng: np.random.Generator
         action = policy.execute(state, goal, gaze)
         obs, reward, terminated, truncated, info = env.step(action)
         done = terminated or truncated
+        if distance_reward == "progress":
+            reward = progress_reward(reward, info["distance"], last_distance, info["visible"])
+        last_distance = float(info["distance"])
         for k in keys:
             steps[k].append(inputs[k])
         steps["goal"].append(goal)

@@ -106,6 +106,10 @@ class SearchRecipe:
     """Entropy bonus of the go cell's softmax."""
     rl_temperature: float = 0.5
     """Softmax temperature of the choices played and optimised (evaluation takes the argmax)."""
+    rl_distance_reward: str = "negative"
+    """Equation 2's distance term for PPO: ``negative``, as written (minus the distance while
+    the target is visible); ``progress``, the distance gained towards it while visible
+    (``goal_rl.progress_reward``)."""
     rl_reward_scale: float = 0.1
     """Rewards times this for the value head and the advantages (equation 2's returns reach
     -100: unscaled, the value regression's gradients dwarf the policy's)."""

@@ -295,6 +295,10 @@ def test_ppo_starts_from_a_trained_searchers_weights(tmp_path, capsys):
     assert stopped["minibatches"] == 1  # the first (the policy that played) is the only one
     with pytest.raises(FileExistsError, match="--resume"):
         start_from_policy(source, SMOKE, run)
+    progress = dataclasses.replace(SMOKE, rl_distance_reward="progress")
+    train_search(start_from_policy(source, progress, tmp_path / "f"), tmp_path / "f", resume=True,
+                 progress_bar=False)  # fmt: skip
+    assert (tmp_path / "f" / "policy.pt").is_file()
     with pytest.raises(PolicyError, match="is not this recipe's"):
         start_from_policy("search", SMOKE, tmp_path / "c")  # the shipped, larger network
     from egoseek.cli import main
@@ -414,3 +418,17 @@ def test_the_value_regression_leaves_the_heatmaps_features_alone():
     goal.sum().backward()  # the heatmaps do reach the trunk
     assert any(p.grad is not None and p.grad.any() for name, p in net.named_parameters()
                if name.startswith("down1."))  # fmt: skip
+
+
+def test_the_progress_reading_of_equation_2_rewards_distance_gained_in_view():
+    from egoseek.learning.goal_rl import progress_reward
+    from egoseek.sim.task import SearchEnv
+
+    written = SearchEnv.reward(False, 2.0, True, 0)  # -2 m in view, the live penalty
+    assert written == pytest.approx(-2.1)
+    assert progress_reward(written, 2.0, 2.2, True) == pytest.approx(0.2 - 0.1)  # 0.2 m nearer
+    assert progress_reward(written, 2.0, 1.9, True) == pytest.approx(-0.1 - 0.1)  # 0.1 m back
+    unseen = SearchEnv.reward(False, 2.0, False, 0)
+    assert progress_reward(unseen, 2.0, 2.2, False) == unseen  # out of view: as written
+    found = SearchEnv.reward(True, 0.4, True, 0)
+    assert progress_reward(found, 0.4, 0.6, True) == pytest.approx(10.0 + 0.2 - 0.1)
