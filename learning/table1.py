@@ -127,5 +127,5 @@ def plot(report: dict, path: Path) -> None:
                                      f"{noise_text(report)}"),
                  fontsize=10)  # fmt: skip
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")  # the title is wider than the axes
     plt.close(fig)

@@ -59,15 +59,19 @@ def test_eval_flags_run_and_refuse_bad_values_in_one_line():
     assert "its inputs are depth, mask, head, odometry" in bad.stderr
     bad = run_cli("eval", "--policy", "planner", "--episodes", "1", "--odometry-noise", "2cm")
     assert bad.returncode == 2 and "XY,YAW" in bad.stderr and bad.stderr.count("\n") == 1
-    bad = run_cli("eval", "--policy", "planner", "--episodes", "1", "--executor", "stride=1")
-    assert bad.returncode == 2 and "planner has no executor" in bad.stderr
-    bad = run_cli("eval", "--policy", "search", "--episodes", "1", "--executor", "strde=1")
-    assert bad.returncode == 2 and "'strde=1'" in bad.stderr and "slide_after" in bad.stderr
-    assert bad.stderr.count("\n") == 1
 
 
-def test_executor_overrides_are_fields_of_their_type():
+
+def test_executor_overrides_are_fields_of_their_type(capsys):
+    from egoseek.cli import main
     from egoseek.learning.executor import parse_overrides
+
+    for executor, message in (("stride=1", "planner has no executor"),
+                              ("strde=1", "'strde=1': expected NAME=VALUE")):  # fmt: skip
+        policy = "planner" if executor == "stride=1" else "search"
+        assert main(["eval", "--policy", policy, "--episodes", "1", "--executor", executor]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
 
     assert parse_overrides("closer_after=1000, stride=0.5,lateral=false") == {
         "closer_after": 1000, "stride": 0.5, "lateral": False}  # fmt: skip

@@ -288,17 +288,14 @@ def test_ppo_starts_from_a_trained_searchers_weights(tmp_path, capsys):
     assert not all(torch.equal(given[k], tuned[k]) for k in given)
     full = json.loads((run / "metrics.jsonl").read_text().splitlines()[-1])
     assert full["minibatches"] > 1  # the policy's iteration (after the value's warm-up)
-    held = dataclasses.replace(SMOKE, rl_target_kl=1e-12)  # a KL no update stays under
+    # a KL no update stays under (and the distance term read as progress, goal_rl.py)
+    held = dataclasses.replace(SMOKE, rl_target_kl=1e-12, rl_distance_reward="progress")
     train_search(start_from_policy(source, held, tmp_path / "e"), tmp_path / "e", resume=True,
                  progress_bar=False)  # fmt: skip
     stopped = json.loads((tmp_path / "e" / "metrics.jsonl").read_text().splitlines()[-1])
     assert stopped["minibatches"] == 1  # the first (the policy that played) is the only one
     with pytest.raises(FileExistsError, match="--resume"):
         start_from_policy(source, SMOKE, run)
-    progress = dataclasses.replace(SMOKE, rl_distance_reward="progress")
-    train_search(start_from_policy(source, progress, tmp_path / "f"), tmp_path / "f", resume=True,
-                 progress_bar=False)  # fmt: skip
-    assert (tmp_path / "f" / "policy.pt").is_file()
     with pytest.raises(PolicyError, match="is not this recipe's"):
         start_from_policy("search", SMOKE, tmp_path / "c")  # the shipped, larger network
     from egoseek.cli import main
