@@ -256,7 +256,7 @@ def step_towards(smap: SearchMap, state: np.ndarray, goal_xy: np.ndarray, gaze_x
             step = min(way[2], config.stride, room)
             move = _some(slide((way[0] * step, way[1] * step), bump))
         way_ends = way is None or way[2] == 0
-        if move is None and not back and room > 0 and (bump is not None or way_ends and not smap.blocked):  # fmt: skip
+        if move is None and not back and room > 0 and (bump is not None or (way_ends and not smap.blocked)):  # fmt: skip
             step = min(config.stride, room)  # on the way's last cell, or sliding: straight at it
             move = slide((to_target[0] / distance * step, to_target[1] / distance * step), bump)
         if move is None:

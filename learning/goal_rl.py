@@ -12,11 +12,11 @@ alone (the policy's advantages would otherwise be noise).
 
 Two choices protect what imitation taught: the value head reads the trunk's features detached
 (``goal_policy.build_net``), so regressing returns never reshapes the features the heatmaps use;
-the choices are drawn at ``rl_temperature`` (below 1: nearer the argmax that evaluation
-takes, so RL improves the behaviour that is measured, not a much noisier one); and an iteration's updates stop once the
-policy has moved ``rl_target_kl`` from the one that played (a 1000-way softmax fitted to a few
-dozen episodes otherwise flattens, and evaluation's argmax drifts). Rewards are scaled by
-``rl_reward_scale`` for the value regression and the advantages.
+the choices are drawn at ``rl_temperature`` (below 1: nearer the argmax that evaluation takes,
+so RL improves the behaviour that is measured, not a much noisier one); and an iteration's
+updates stop once the policy has moved ``rl_target_kl`` from the one that played (a 1000-way
+softmax fitted to a few dozen episodes otherwise flattens, and evaluation's argmax drifts).
+Rewards are scaled by ``rl_reward_scale`` for the value regression and the advantages.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ import numpy as np
 from egoseek.sim.task import REWARD_WEIGHTS
 
 from .goal_policy import GoalMapPolicy, to_tensors
+from .goal_train import DISTANCE_REWARDS
 
 
 @dataclass
@@ -54,7 +55,8 @@ def progress_reward(reward: float, distance: float, last_distance: float, visibl
     for the term ("encourages the agent to move toward and look at the target")."""
     if not visible:
         return reward
-    return reward + REWARD_WEIGHTS[1] * (distance + (last_distance - distance))
+    undo_written, gained = distance, last_distance - distance
+    return reward + REWARD_WEIGHTS[1] * (undo_written + gained)
 
 
 def play_episode(policy: GoalMapPolicy, env, seed: int, rng: np.random.Generator,
@@ -69,8 +71,8 @@ def play_episode(policy: GoalMapPolicy, env, seed: int, rng: np.random.Generator
     keys = ("map", "depth", "vector")
     steps: dict[str, list] = {k: [] for k in (*keys, "goal", "gaze", "logp", "value", "reward",
                                                "done", "terminal")}  # fmt: skip
-    if distance_reward not in ("negative", "progress"):
-        raise ValueError(f"distance_reward must be 'negative' or 'progress', got {distance_reward!r}")
+    if distance_reward not in DISTANCE_REWARDS:
+        raise ValueError(f"distance_reward must be one of {DISTANCE_REWARDS}, got {distance_reward!r}")
     obs, info = env.reset(seed=int(seed))
     policy.reset(info)
     last_distance = float(info["distance"])

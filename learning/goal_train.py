@@ -45,6 +45,10 @@ EXIT_MIN = 1.2
 """Metres along the way an ``exit`` label lies at least."""
 
 
+DISTANCE_REWARDS = ("negative", "progress")
+"""Readings of equation 2's distance term for PPO (``SearchRecipe.rl_distance_reward``)."""
+
+
 @dataclass(frozen=True)
 class SearchRecipe:
     """Hyperparameters of the learned searcher's DAgger recipe."""
@@ -113,6 +117,11 @@ class SearchRecipe:
     rl_reward_scale: float = 0.1
     """Rewards times this for the value head and the advantages (equation 2's returns reach
     -100: unscaled, the value regression's gradients dwarf the policy's)."""
+
+    def __post_init__(self) -> None:
+        if self.rl_distance_reward not in DISTANCE_REWARDS:  # before a run, not at its RL phase
+            raise ValueError(f"rl_distance_reward must be one of {DISTANCE_REWARDS}, got "
+                             f"{self.rl_distance_reward!r}")  # fmt: skip
 
     def to_dict(self) -> dict:
         out = asdict(self)

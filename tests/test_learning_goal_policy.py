@@ -429,3 +429,5 @@ def test_the_progress_reading_of_equation_2_rewards_distance_gained_in_view():
     assert progress_reward(unseen, 2.0, 2.2, False) == unseen  # out of view: as written
     found = SearchEnv.reward(True, 0.4, True, 0)
     assert progress_reward(found, 0.4, 0.6, True) == pytest.approx(10.0 + 0.2 - 0.1)
+    with pytest.raises(ValueError, match="rl_distance_reward must be one of"):
+        SearchRecipe(rl_distance_reward="distance")  # refused before a run, not at its RL phase
